@@ -1,0 +1,43 @@
+# Two commands for a fresh machine (see README.md):
+#   make demo   - set up on first use, then run the main job
+#   make test   - set up on first use, then run the test suite
+# Every step leaves a stamp in .venv/.stamps, so a second run starts in seconds.
+
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMPS := $(VENV)/.stamps
+export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
+
+SOURCES := $(shell find symlearn_ros sim_bridge robots -type f \( -name '*.py' -o -name '*.urdf' -o -name '*.yaml' -o -name '*.json' -o -name '*.xml' \) 2>/dev/null) pyproject.toml package.xml
+MSGS    := $(shell find msg_defs -type f 2>/dev/null)
+
+.PHONY: setup demo test bench clean
+
+setup: $(STAMPS)/project
+
+$(STAMPS)/deps: requirements.txt requirements.lock
+	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --disable-pip-version-check -q -r requirements.txt -c requirements.lock
+	@mkdir -p $(STAMPS) && touch $@
+
+$(STAMPS)/msgs: $(STAMPS)/deps $(MSGS) scripts/build_msgs.sh
+	bash scripts/build_msgs.sh $(VENV)
+	@touch $@
+
+$(STAMPS)/project: $(STAMPS)/msgs $(SOURCES)
+	$(BIN)/python -m pip install --disable-pip-version-check -q --no-deps --no-build-isolation --force-reinstall .
+	@rm -rf build symlearn_ros.egg-info
+	@touch $@
+
+demo: setup
+	$(BIN)/symlearn main
+
+test: setup
+	$(BIN)/python -m pytest -q tests
+
+bench: setup
+	$(BIN)/python benchmarks/run_all.py
+
+clean:
+	rm -rf $(VENV) build *.egg-info
