@@ -177,7 +177,7 @@ class ProMP:
         else:
             proj = np.linalg.solve(gram, phi.T)
         # (M, N) @ (K, N, D) -> (K, M, D) -> dimension-major (K, D, M)
-        w = np.einsum("mn,knd->kdm", proj, arr).reshape(arr.shape[0], self.n_weights)
+        w = np.swapaxes(proj @ arr, 1, 2).reshape(arr.shape[0], self.n_weights)
         return w[0] if single else w
 
     def fit(self, trajs: object) -> "ProMP":
@@ -203,7 +203,7 @@ class ProMP:
         self.cov_w = dev.T @ dev / w.shape[0] + self.min_variance * np.eye(self.n_weights)
         return self
 
-    def with_distribution(self, mean_w: object, cov_w: object) -> "ProMP":
+    def with_distribution(self, mean_w: object, cov_w: object, *, allow_indefinite: bool = False) -> "ProMP":
         """A new ProMP with the same basis and the given weight distribution.
 
         Parameters
@@ -211,6 +211,10 @@ class ProMP:
         mean_w : array_like, shape (D * M,)
         cov_w : array_like, shape (D * M, D * M)
             Symmetric positive semi-definite.
+        allow_indefinite : bool
+            Accept a symmetric but indefinite ``cov_w`` (the paper's eq. (5)
+            can produce one); such a ProMP has valid marginals' means but
+            cannot be sampled or used in a KL.
         """
         n = self.n_weights
         new = ProMP(
@@ -222,7 +226,13 @@ class ProMP:
             obs_noise=self.obs_noise,
         )
         new.mean_w = finite_array(mean_w, "mean_w", shape=(n,)).copy()
-        new.cov_w = covariance(cov_w, "cov_w", n).copy()
+        if allow_indefinite:
+            cov = finite_array(cov_w, "cov_w", shape=(n, n))
+            if not np.allclose(cov, cov.T, rtol=0.0, atol=1e-12 * max(1.0, float(np.abs(cov).max()))):
+                raise ValueError("cov_w must be symmetric")
+            new.cov_w = cov.copy()
+        else:
+            new.cov_w = covariance(cov_w, "cov_w", n).copy()
         return new
 
     def same_basis(self, other: "ProMP") -> bool:
@@ -251,7 +261,8 @@ class ProMP:
             raise ValueError(f"w must have {self.n_weights} weights in its last axis, got shape {arr.shape}")
         phi = self.basis(self.phases(n_steps), derivative)
         blocks = arr.reshape(arr.shape[:-1] + (self.n_dims, self.n_basis))
-        return np.einsum("tm,...dm->...td", phi, blocks)
+        # (..., D, M) @ (M, T) -> (..., D, T) -> (..., T, D); matmul is ~10x faster than einsum here.
+        return np.swapaxes(blocks @ phi.T, -1, -2)
 
     def mean_trajectory(self, n_steps: int = 100) -> np.ndarray:
         """Trajectory of ``mean_w``, shape (n_steps, D)."""

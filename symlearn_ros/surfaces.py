@@ -27,6 +27,31 @@ it (a non-unit plane normal ``n`` with offset ``d`` is the same plane as
 Every surface class provides ``reflect_batch(params, points)`` with a batch of
 parameter vectors, shape (B, P), and a batch of trajectories, shape
 (B, N, 3): rollout ``b`` is reflected by surface ``b`` in one vectorized call.
+
+Gaussians (Section III-A) are symmetrized by
+``surface.symmetrize_gaussian(mu, Sigma, method)``, vectorized over leading
+axes (one Gaussian per time step of a ProMP):
+
+* ``"paper"``: the paper's construction, literally. Planes: reflect the mean
+  and the eigenvectors, keep the eigenvalues (identical to ``H Sigma H``).
+  Spheres and cylinders: the same planar symmetrization in the tangent plane
+  at the projection of the mean onto the surface, then the eigenvectors'
+  components along the curved tangent directions are reshaped by the Thales
+  factor ``k = (r + d) / (r - d)`` (multiplied if the mean is inside,
+  divided if outside), the eigenvalues scaled by the eigenvector norm ratio,
+  ``Sigma_s = V D V^-1`` and finally ``(Sigma_s + Sigma_s^T) / 2``. The
+  result is symmetric but not guaranteed positive definite.
+* ``"linearized"``: ``mu_s = f(mu)``, ``Sigma_s = J Sigma J^T`` with ``J`` the
+  Jacobian of the reflection ``f`` at the mean (:meth:`Surface.jacobian`).
+  Always a valid (positive semi-definite) covariance; exact for planes and
+  compositions of planes, where it equals ``"paper"``.
+
+The Jacobian of the radial reflection explains the paper's factor: at a
+point at distance ``rho`` from the centre (axis), the reflection reverses the
+radial direction and stretches the curved tangent directions by
+``(2 r - rho) / rho``, which is exactly ``k`` for a point inside
+(``rho = r - d``) and ``1 / k`` for a point outside (``rho = r + d``); the
+axial direction of a cylinder is unchanged (factor 1).
 """
 
 from __future__ import annotations
@@ -61,10 +86,133 @@ def _batch(params: object, points: object, n_params: int) -> tuple[np.ndarray, n
 
 def _radial_reflect(offset: np.ndarray, radius: np.ndarray, what: str) -> np.ndarray:
     """Map radial vectors ``offset`` (..., 3) of length rho to length 2r - rho."""
-    rho = np.linalg.norm(offset, axis=-1, keepdims=True)
+    rho = np.sqrt(_dot(offset, offset))[..., None]
     if np.any(rho < CENTRE_TOLERANCE):
         raise ValueError(f"points must not lie on the {what} (the radial reflection is undefined there)")
     return offset * ((2.0 * radius[..., None] - rho) / rho)
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Broadcast dot product over the last axis, (..., 3) x (..., 3) → (...)."""
+    return np.einsum("...i,...i->...", a, b)
+
+
+#: Methods of :meth:`Surface.symmetrize_gaussian`.
+GAUSSIAN_METHODS = ("paper", "linearized")
+
+
+def _gaussians(mu: object, Sigma: object) -> tuple[np.ndarray, np.ndarray]:
+    """Validate a batch of 3-D Gaussians: mu (..., 3), Sigma (..., 3, 3) symmetric PSD."""
+    m = finite_array(mu, "mu", ndim=tuple(range(1, 8)))
+    if m.shape[-1] != 3:
+        raise ValueError(f"mu must have shape (..., 3), got {m.shape}")
+    s = finite_array(Sigma, "Sigma", shape=m.shape[:-1] + (3, 3))
+    scale = np.maximum(np.abs(s).max(axis=(-2, -1)), 1e-300)
+    if np.any(np.abs(s - np.swapaxes(s, -1, -2)).max(axis=(-2, -1)) > 1e-9 * scale):
+        raise ValueError("Sigma must be symmetric")
+    if np.any(np.linalg.eigvalsh(s)[..., 0] < -1e-8 * scale):
+        raise ValueError("Sigma must be positive semi-definite")
+    return m, s
+
+
+def _sym(s: np.ndarray) -> np.ndarray:
+    """Symmetric part ``(S + S^T) / 2`` of a batch of square matrices."""
+    return 0.5 * (s + np.swapaxes(s, -1, -2))
+
+
+def _householder(u: np.ndarray) -> np.ndarray:
+    """``I - 2 u u^T`` for unit vectors u (..., 3) → (..., 3, 3)."""
+    return np.eye(3) - 2.0 * u[..., :, None] * u[..., None, :]
+
+
+def _curved_jacobian(u: np.ndarray, rho: np.ndarray, radius: float, curved: np.ndarray) -> np.ndarray:
+    """Jacobian of the radial reflection: ``H_u + ((2r - rho) / rho - 1) P_curved``.
+
+    ``u`` (..., 3) is the outward radial unit vector, ``rho`` (...) the radial
+    distance and ``curved`` (..., 3, 3) the projector onto the curved tangent
+    directions (the whole tangent plane for a sphere, the circumferential
+    direction for a cylinder).
+    """
+    stretch = (2.0 * radius - rho) / rho
+    return _householder(u) + (stretch - 1.0)[..., None, None] * curved
+
+
+def _curved_hessian(u: np.ndarray, rho: np.ndarray, radius: float, radial: np.ndarray) -> np.ndarray:
+    """Second derivatives of the radial reflection, shape (..., 3, 3, 3).
+
+    ``H[..., i, j, k] = -2 r / rho^2 (P_ij u_k + P_ik u_j + P_jk u_i - 3 u_i u_j u_k)``
+    with ``P`` (..., 3, 3) the projector onto the radial subspace (``I`` for a
+    sphere, ``I - a a^T`` for a cylinder) and ``u`` the outward radial unit vector.
+    """
+    sym = (
+        radial[..., :, :, None] * u[..., None, None, :]
+        + radial[..., :, None, :] * u[..., None, :, None]
+        + radial[..., None, :, :] * u[..., :, None, None]
+        - 3.0 * u[..., :, None, None] * u[..., None, :, None] * u[..., None, None, :]
+    )
+    return (-2.0 * radius / rho**2)[..., None, None, None] * sym
+
+
+def _curved_third(u: np.ndarray, rho: np.ndarray, radius: float, radial: np.ndarray) -> np.ndarray:
+    """Third derivatives of the radial reflection, shape (..., 3, 3, 3, 3).
+
+    ``T[..., i, j, k, l] = -2 r / rho^3 (sym(P P) - 3 sym(P u u) + 15 u u u u)``
+    where ``sym(P P)`` sums the 3 pairings ``P_ij P_kl``, ``sym(P u u)`` the 6
+    terms ``P_ij u_k u_l``, and ``P``, ``u`` are as in :func:`_curved_hessian`.
+    """
+    uu = u[..., :, None] * u[..., None, :]
+    pp = radial[..., :, :, None, None] * radial[..., None, None, :, :]  # P_ij P_kl
+    pu = radial[..., :, :, None, None] * uu[..., None, None, :, :]  # P_ij u_k u_l
+    lead = tuple(range(u.ndim - 1))
+
+    def perm(x: np.ndarray, order: tuple[int, int, int, int]) -> np.ndarray:
+        """View of ``x`` whose last 4 axes are x's axes ``order`` (``numpy.transpose``)."""
+        return np.transpose(x, lead + tuple(len(lead) + o for o in order))
+
+    pairings = perm(pp, (0, 1, 2, 3)) + perm(pp, (0, 2, 1, 3)) + perm(pp, (0, 2, 3, 1))
+    mixed = (
+        perm(pu, (0, 1, 2, 3))  # P_ij u_k u_l
+        + perm(pu, (0, 2, 1, 3))  # P_ik u_j u_l
+        + perm(pu, (0, 2, 3, 1))  # P_il u_j u_k
+        + perm(pu, (2, 0, 1, 3))  # P_jk u_i u_l
+        + perm(pu, (2, 0, 3, 1))  # P_jl u_i u_k
+        + perm(pu, (2, 3, 0, 1))  # P_kl u_i u_j
+    )
+    quartic = uu[..., :, :, None, None] * uu[..., None, None, :, :]
+    return (-2.0 * radius / rho**3)[..., None, None, None, None] * (pairings - 3.0 * mixed + 15.0 * quartic)
+
+
+def _curved_paper(
+    mu: np.ndarray, sigma: np.ndarray, u: np.ndarray, rho: np.ndarray, radius: float, curved: np.ndarray, what: str
+) -> tuple[np.ndarray, np.ndarray]:
+    """Section III-A.2 for a radial reflection (sphere or cylinder), vectorized.
+
+    Parameters are as in :func:`_curved_jacobian`; ``what`` names the surface
+    in error messages.
+    """
+    if np.any(rho >= 2.0 * radius):
+        raise ValueError(
+            f"mu must lie closer than twice the radius to the {what} for method 'paper' "
+            "(the Thales factor k = (r + d) / (r - d) needs d < r)"
+        )
+    # Step 1: planar symmetrization in the tangent plane at the projection
+    # q = mu + (r - rho) u of the mean, whose normal is u.
+    h = _householder(u)
+    mu_s = mu - 2.0 * (rho - radius)[..., None] * u
+    lam, vecs = np.linalg.eigh(sigma)
+    v0 = h @ vecs  # columns: reflected unit eigenvectors v_i^0
+    # Step 2: curved tangent components p_i scaled by k (inside) or 1/k (outside).
+    d = np.abs(rho - radius)
+    k = (radius + d) / (radius - d)
+    factor = np.where(rho < radius, k, 1.0 / k)
+    p = curved @ v0
+    vs = v0 + (factor - 1.0)[..., None, None] * p
+    # Step 3: eigenvalues times |v_i^s| / |v_i| (|v_i| = 1), normalized V^s,
+    # Sigma = V^s D (V^s)^-1, then the symmetric part.
+    norms = np.linalg.norm(vs, axis=-2)
+    vn = vs / norms[..., None, :]
+    sigma_s = (vn * (lam * norms)[..., None, :]) @ np.linalg.inv(vn)
+    return mu_s, _sym(sigma_s)
 
 
 class Surface:
@@ -114,6 +262,106 @@ class Surface:
         par, pts = _batch(params, points, cls.n_params)
         return cls._reflect(par[:, None, :], pts)
 
+    def _jacobian(self, points: np.ndarray, name: str) -> np.ndarray:
+        raise NotImplementedError
+
+    def _symmetrize_paper(self, mu: np.ndarray, sigma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        raise NotImplementedError
+
+    def _hessian(self, points: np.ndarray, name: str) -> np.ndarray:
+        raise NotImplementedError
+
+    def _third(self, points: np.ndarray, name: str) -> np.ndarray:
+        raise NotImplementedError
+
+    def jacobian(self, points: object) -> np.ndarray:
+        """Jacobian of :meth:`reflect` at points.
+
+        Parameters
+        ----------
+        points : array_like, shape (..., 3)
+            Points [m] (not on a sphere's centre or a cylinder's axis).
+
+        Returns
+        -------
+        numpy.ndarray, shape (..., 3, 3)
+            ``J[..., i, j] = d reflect(x)_i / d x_j`` (dimensionless).
+        """
+        return self._jacobian(_points(points), "points")
+
+    def hessian(self, points: object) -> np.ndarray:
+        """Second derivatives of :meth:`reflect` at points.
+
+        Parameters
+        ----------
+        points : array_like, shape (..., 3)
+            Points [m] (not on a sphere's centre or a cylinder's axis).
+
+        Returns
+        -------
+        numpy.ndarray, shape (..., 3, 3, 3)
+            ``H[..., i, j, k] = d² reflect(x)_i / (d x_j d x_k)`` [1/m]; zero
+            for planes and compositions of planes (affine maps).
+        """
+        return self._hessian(_points(points), "points")
+
+    def third_derivative(self, points: object) -> np.ndarray:
+        """Third derivatives of :meth:`reflect` at points.
+
+        Parameters
+        ----------
+        points : array_like, shape (..., 3)
+            Points [m] (not on a sphere's centre or a cylinder's axis).
+
+        Returns
+        -------
+        numpy.ndarray, shape (..., 3, 3, 3, 3)
+            ``T[..., i, j, k, l] = d³ reflect(x)_i / (d x_j d x_k d x_l)``
+            [1/m²]; zero for planes and compositions of planes.
+        """
+        return self._third(_points(points), "points")
+
+    def symmetrize_gaussian(self, mu: object, Sigma: object, method: str = "paper") -> tuple[np.ndarray, np.ndarray]:
+        """Symmetric Gaussian(s) of ``N(mu, Sigma)`` with respect to the surface (Section III-A).
+
+        Parameters
+        ----------
+        mu : array_like, shape (..., 3)
+            Mean(s) [m]; any leading axes (e.g. one per time step).
+        Sigma : array_like, shape (..., 3, 3)
+            Symmetric positive semi-definite covariance(s) [m²].
+        method : {"paper", "linearized"}
+            ``"paper"``: the eigenvector construction of Section III-A (module
+            docstring; the exact steps and conventions are in the notes of
+            each class; may be indefinite for curved surfaces).
+            ``"linearized"``: ``J Sigma J^T`` with the Jacobian at the mean
+            (always PSD).
+
+        Returns
+        -------
+        mu_s : numpy.ndarray, shape (..., 3)
+            The reflected mean(s) ``reflect(mu)`` [m].
+        Sigma_s : numpy.ndarray, shape (..., 3, 3)
+            Symmetric covariance(s) [m²].
+
+        Raises
+        ------
+        ValueError
+            For a bad ``mu``/``Sigma``/``method``, a mean on a sphere's centre
+            or a cylinder's axis, or (``"paper"``) a mean at twice the radius
+            or farther from it.
+        """
+        m, s = _gaussians(mu, Sigma)
+        if method == "paper":
+            mu_s, sigma_s = self._symmetrize_paper(m, s)
+        elif method == "linearized":
+            jac = self._jacobian(m, "mu")
+            mu_s = type(self)._reflect(self.params, m)
+            sigma_s = jac @ s @ np.swapaxes(jac, -1, -2)
+        else:
+            raise ValueError(f"method must be one of {GAUSSIAN_METHODS}, got {method!r}")
+        return mu_s, _sym(sigma_s)
+
     def __eq__(self, other: object) -> bool:
         return type(self) is type(other) and np.array_equal(self.params, other.params)  # type: ignore[attr-defined]
 
@@ -121,7 +369,51 @@ class Surface:
         return f"{type(self).__name__}(params={np.array2string(self.params, precision=4)})"
 
 
-class Plane(Surface):
+class _AffineSurface(Surface):
+    """A surface whose map is affine, ``x' = A x + b`` (planes and their compositions)."""
+
+    def affine(self) -> tuple[np.ndarray, np.ndarray]:
+        raise NotImplementedError
+
+    def _jacobian(self, points: np.ndarray, name: str) -> np.ndarray:
+        a, _ = self.affine()
+        return np.broadcast_to(a, points.shape + (3,)).copy()
+
+    def _hessian(self, points: np.ndarray, name: str) -> np.ndarray:
+        return np.zeros(points.shape + (3, 3))
+
+    def _third(self, points: np.ndarray, name: str) -> np.ndarray:
+        return np.zeros(points.shape + (3, 3, 3))
+
+
+class _RadialSurface(Surface):
+    """Sphere or cylinder: the radial reflection about a centre point or an axis."""
+
+    radius: float
+
+    def _frame(self, points: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Outward radial unit ``u`` (..., 3), radial distance ``rho`` (...) and
+        the projector (..., 3, 3) onto the curved tangent directions."""
+        raise NotImplementedError
+
+    def _radial_projector(self, points: np.ndarray) -> np.ndarray:
+        """Projector (..., 3, 3) onto the subspace in which ``rho`` is measured."""
+        raise NotImplementedError
+
+    def _jacobian(self, points: np.ndarray, name: str) -> np.ndarray:
+        u, rho, curved = self._frame(points, name)
+        return _curved_jacobian(u, rho, self.radius, curved)
+
+    def _hessian(self, points: np.ndarray, name: str) -> np.ndarray:
+        u, rho, _ = self._frame(points, name)
+        return _curved_hessian(u, rho, self.radius, self._radial_projector(points))
+
+    def _third(self, points: np.ndarray, name: str) -> np.ndarray:
+        u, rho, _ = self._frame(points, name)
+        return _curved_third(u, rho, self.radius, self._radial_projector(points))
+
+
+class Plane(_AffineSurface):
     """The symmetry plane ``n·x + d = 0``.
 
     Parameters
@@ -163,7 +455,7 @@ class Plane(Surface):
             raise ValueError("params holds a plane with a zero normal")
         n = n / norm
         d = params[..., 3:4] / norm
-        dist = np.sum(points * n, axis=-1, keepdims=True) + d
+        dist = _dot(points, n)[..., None] + d
         return points - 2.0 * dist * n
 
     def signed_distance(self, points: object) -> np.ndarray:
@@ -184,8 +476,26 @@ class Plane(Surface):
         n = self.normal
         return np.eye(3) - 2.0 * np.outer(n, n), -2.0 * self.offset * n
 
+    def affine(self) -> tuple[np.ndarray, np.ndarray]:
+        """The mirror as ``x' = A x + b`` (same as :meth:`householder`; the
+        interface of :meth:`ComposedSymmetry.affine`)."""
+        return self.householder()
 
-class Sphere(Surface):
+    def _symmetrize_paper(self, mu: np.ndarray, sigma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Section III-A.1: reflect the mean and the eigenvectors, keep the eigenvalues.
+
+        With ``Sigma = V diag(lam) V^T`` (``numpy.linalg.eigh``), the points
+        ``mu + v_i`` reflect to ``mu_s + H v_i``, so ``V^s = H V`` and
+        ``Sigma_s = V^s diag(lam) (V^s)^T``, which is ``H Sigma H`` up to
+        rounding (``H = I - 2 n n^T``; the sign of ``n`` does not matter).
+        """
+        h, _ = self.householder()
+        lam, vecs = np.linalg.eigh(sigma)
+        vs = h @ vecs
+        return self._reflect(self.params, mu), (vs * lam[..., None, :]) @ np.swapaxes(vs, -1, -2)
+
+
+class Sphere(_RadialSurface):
     """A spherical symmetry (radial reflection across the sphere).
 
     Parameters
@@ -231,8 +541,41 @@ class Sphere(Surface):
             raise ValueError("points must not lie on the sphere's centre")
         return self.center + off * (self.radius / rho)
 
+    def _frame(self, points: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Outward unit ``u`` (..., 3), distance ``rho`` (...) and curved projector ``I - u u^T``."""
+        off = points - self.center
+        rho = np.linalg.norm(off, axis=-1)
+        if np.any(rho < CENTRE_TOLERANCE):
+            raise ValueError(f"{name} must not lie on the sphere's centre")
+        u = off / rho[..., None]
+        return u, rho, np.eye(3) - u[..., :, None] * u[..., None, :]
 
-class Cylinder(Surface):
+    def _radial_projector(self, points: np.ndarray) -> np.ndarray:
+        """``I`` broadcast to (..., 3, 3)."""
+        return np.broadcast_to(np.eye(3), points.shape + (3,))
+
+    def _symmetrize_paper(self, mu: np.ndarray, sigma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Section III-A.2 for the sphere.
+
+        1. Planar symmetrization in the tangent plane at ``q = c + r u``
+           (``u = (mu - c) / |mu - c|``, the outward normal there): the mean
+           goes to ``mu - 2 (rho - r) u`` (= :meth:`reflect`), the unit
+           eigenvectors of ``Sigma`` to ``v_i^0 = H_u v_i``.
+        2. The tangent components ``p_i = (I - u u^T) v_i^0`` (both tangent
+           directions are curved) become ``k p_i`` with
+           ``k = (r + d) / (r - d)``, ``d = |rho - r|``, if the mean is inside
+           (``rho < r``), ``p_i / k`` if outside: ``v_i^s = v_i^0 + (k' - 1) p_i``.
+        3. ``lam_i^s = lam_i |v_i^s|``, ``V^s`` = normalized ``v_i^s``,
+           ``Sigma_s = V^s diag(lam^s) (V^s)^-1``, then ``(Sigma_s + Sigma_s^T) / 2``.
+
+        Eigenvectors of repeated eigenvalues are those ``numpy.linalg.eigh``
+        returns (the paper leaves that choice open).
+        """
+        u, rho, curved = self._frame(mu, "mu")
+        return _curved_paper(mu, sigma, u, rho, self.radius, curved, "sphere's centre")
+
+
+class Cylinder(_RadialSurface):
     """A cylindrical symmetry (radial reflection orthogonal to the axis).
 
     Parameters
@@ -279,7 +622,7 @@ class Cylinder(Surface):
             raise ValueError("params holds a cylinder with a zero axis")
         a = a / norm
         rel = points - p
-        axial = np.sum(rel * a, axis=-1, keepdims=True) * a
+        axial = _dot(rel, a)[..., None] * a
         return p, axial, rel - axial, np.abs(params[..., 6])
 
     @classmethod
@@ -296,8 +639,36 @@ class Cylinder(Surface):
             raise ValueError("points must not lie on the cylinder's axis")
         return p + axial + radial * (r / rho)
 
+    def _frame(self, points: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Outward radial unit ``u`` (..., 3) ⟂ axis, distance ``rho`` (...) to
+        the axis and the circumferential projector ``I - u u^T - a a^T``."""
+        _, _, radial, _ = self._split(self.params, points)
+        rho = np.linalg.norm(radial, axis=-1)
+        if np.any(rho < CENTRE_TOLERANCE):
+            raise ValueError(f"{name} must not lie on the cylinder's axis")
+        u = radial / rho[..., None]
+        curved = np.eye(3) - np.outer(self.axis, self.axis) - u[..., :, None] * u[..., None, :]
+        return u, rho, curved
 
-class ComposedSymmetry(Surface):
+    def _radial_projector(self, points: np.ndarray) -> np.ndarray:
+        """``I - a a^T`` broadcast to (..., 3, 3)."""
+        return np.broadcast_to(np.eye(3) - np.outer(self.axis, self.axis), points.shape + (3,))
+
+    def _symmetrize_paper(self, mu: np.ndarray, sigma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Section III-A.2 for the cylinder.
+
+        As :meth:`Sphere._symmetrize_paper` with ``u`` the unit vector from
+        the axis to the mean (orthogonal to the axis) and ``rho`` the
+        distance to the axis, except that only the circumferential tangent
+        direction ``t = a × u`` is curved: ``p_i = (v_i^0 · t) t`` is scaled
+        by ``k`` (inside) or ``1 / k`` (outside); the axial component keeps
+        factor 1.
+        """
+        u, rho, curved = self._frame(mu, "mu")
+        return _curved_paper(mu, sigma, u, rho, self.radius, curved, "cylinder's axis")
+
+
+class ComposedSymmetry(_AffineSurface):
     """A composition of symmetry planes, applied first to last (Appendix).
 
     Parameters
@@ -362,6 +733,12 @@ class ComposedSymmetry(Surface):
             h, c = plane.householder()
             a, b = h @ a, h @ b + c
         return a, b
+
+    def _symmetrize_paper(self, mu: np.ndarray, sigma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The planar symmetrization of each plane, first to last (= ``A Sigma A^T``)."""
+        for plane in self.planes:
+            mu, sigma = plane._symmetrize_paper(mu, sigma)
+        return mu, sigma
 
 
 #: Surface classes by kind name, for parameters coming from users or messages.
