@@ -20,6 +20,7 @@ import time
 import numpy as np
 
 from sim_bridge.dynamics import DualArmSim
+from sim_bridge.towel_scene import reference_fold_path
 from symlearn_ros.robot.computed_torque import ComputedTorqueController, JointReference
 from symlearn_ros.robot.ik import ArmIK
 from symlearn_ros.robot.model import ARMS, DualArmModel
@@ -29,11 +30,9 @@ DURATION = 4.0  # s
 
 
 def towel_fold(arm: str, n: int) -> np.ndarray:
-    """The default towel fold: (0.50, ±0.16, -0.19) up ~0.15 m and over to (0.86, ±0.16, -0.18)."""
-    s = np.linspace(0.0, 1.0, n)
-    s = 3 * s**2 - 2 * s**3
-    y = 0.16 if arm == "left" else -0.16
-    return np.stack([0.50 + 0.36 * s, np.full_like(s, y), -0.19 + 0.01 * s + 0.15 * np.sin(np.pi * s)], axis=1)
+    """The reference towel fold of the towel scene (sim_bridge.towel_scene.reference_fold_path)."""
+    left, right = reference_fold_path(n)
+    return left if arm == "left" else right
 
 
 def lift_and_reach(arm: str, n: int) -> np.ndarray:

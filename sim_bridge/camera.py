@@ -29,7 +29,7 @@ import math
 
 import numpy as np
 
-from sim_bridge.cloth import Table, Towel, check_color
+from sim_bridge.cloth import Table, Towel, TowelConfig, check_color
 from symlearn_ros.validation import finite_array, positive_float, positive_int, rng_or_error
 
 #: Direction towards the light in the base frame (from above, a little in front and to the left).
@@ -42,7 +42,7 @@ KINECT_DEPTH_NOISE = 0.0025
 KINECT_DROPOUT = 0.01
 
 
-def look_down_pose(center: object = (0.68, 0.0, -0.20), height: float = 1.4) -> np.ndarray:
+def look_down_pose(center: object | None = None, height: float = 1.4) -> np.ndarray:
     """Pose of a camera looking straight down at ``center`` from ``height`` above.
 
     The image's up direction is the base +x (away from the robot) and its
@@ -50,9 +50,9 @@ def look_down_pose(center: object = (0.68, 0.0, -0.20), height: float = 1.4) -> 
 
     Parameters
     ----------
-    center : array_like, shape (3,)
-        Point on the optical axis [m], base frame (default: the towel area on
-        the table top).
+    center : array_like, shape (3,), optional
+        Point on the optical axis [m], base frame (default: the centre of the
+        default towel on the table top, ``TowelConfig().center``).
     height : float
         Distance of the camera above ``center`` [m].
 
@@ -61,7 +61,7 @@ def look_down_pose(center: object = (0.68, 0.0, -0.20), height: float = 1.4) -> 
     numpy.ndarray, shape (4, 4)
         ``T_base_cam``.
     """
-    c = finite_array(center, "center", shape=(3,))
+    c = TowelConfig().center if center is None else finite_array(center, "center", shape=(3,))
     height = positive_float(height, "height")
     pose = np.eye(4)
     # Columns: optical x = base -y, optical y = base -x, optical z = base -z.

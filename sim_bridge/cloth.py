@@ -103,6 +103,15 @@ def check_color(color: object, name: str) -> None:
 class TowelConfig:
     """Geometry and material of the towel (defaults: the folding scene).
 
+    Placement. The default towel (0.32 x 0.30 m, near edge at x = 0.40 m,
+    centred on y = 0) keeps the whole fold where Baxter can point the
+    grippers straight down without straining its shoulders: the grasped
+    corners start at (0.40, ±0.15) and are laid onto the far edge at
+    x ≈ 0.70 m. Measured gravity torque at s1 with the gripper pointing down
+    at z = -0.19 m: 31 N·m at x = 0.40, 34.5 at 0.50, 43.5 at 0.70, 46.8 at
+    0.76, 48.5 at 0.80 (limit 50 N·m); beyond x ≈ 0.80 the gripper cannot
+    point down at all. The folded towel is 0.16 x 0.30 m.
+
     Parameters
     ----------
     size_x, size_y : float
@@ -148,11 +157,11 @@ class TowelConfig:
         The supporting table.
     """
 
-    size_x: float = 0.36
-    size_y: float = 0.32
+    size_x: float = 0.32
+    size_y: float = 0.30
     n_x: int = 25
     n_y: int = 23
-    near_edge_x: float = 0.50
+    near_edge_x: float = 0.40
     center_y: float = 0.0
     mass: float = 0.15
     thickness: float = 0.004
@@ -203,6 +212,11 @@ class TowelConfig:
     def rest_height(self) -> float:
         """z of the particle centres of a towel lying flat on the table [m]."""
         return self.table.height + 0.5 * self.thickness
+
+    @property
+    def center(self) -> np.ndarray:
+        """Centre of the flat towel's footprint on the table top, shape (3,) [m]."""
+        return np.array([self.near_edge_x + 0.5 * self.size_x, self.center_y, self.table.height])
 
 
 @dataclass(frozen=True)

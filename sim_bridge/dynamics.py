@@ -143,9 +143,8 @@ class DualArmSim:
         """Torques (7,), (7,) [N·m] that hold the arms still against gravity at the current q.
 
         Not clipped: where gravity needs more than the effort limit (s1 with
-        the arm reaching far forward near the table: 49.8 N·m of its 50 N·m at
-        the towel-fold end (0.86, ±0.16, -0.18) m, more beyond) :meth:`step`
-        clips them and the arm sags.
+        the arm reaching far forward near the table: 48.5 N·m of its 50 N·m at
+        x = 0.80 m, more beyond) :meth:`step` clips them and the arm sags.
         """
         g = pin.computeGeneralizedGravity(self._pin, self._data, self._q)
         return g[:7].copy(), g[7:].copy()

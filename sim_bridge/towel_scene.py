@@ -5,7 +5,9 @@ corners, lift the near edge, carry it over and lay it onto the far edge,
 leaving a flat two-layer rectangle of half the towel's length
 (``size_x / 2`` by ``size_y``, the reward's reference ``B_r`` by ``A_r``).
 The motion is mirror-symmetric about the towel's centre plane
-``y = center_y``.
+``y = center_y`` (:func:`reference_fold_path`); a person's kinesthetic
+demonstration of it is only roughly so (:func:`demonstration_fold_paths`, the
+scripted teacher's folds).
 """
 
 from __future__ import annotations
@@ -20,14 +22,40 @@ from sim_bridge.camera import VirtualKinect
 from sim_bridge.cloth import Table, Towel, TowelConfig
 from symlearn_ros.validation import finite_array, positive_float, positive_int, rng_or_error
 
+#: Defaults of :func:`reference_fold_path` [m]: lift height, lay-down offset
+#: from the far edge along x, final height above the resting particles.
+LIFT_HEIGHT = 0.14
+LAY_OFFSET = -0.02
+LAY_HEIGHT = 0.012
+
+
+def _min_jerk(s: np.ndarray) -> np.ndarray:
+    """Minimum-jerk time law ``10 s³ - 15 s⁴ + 6 s⁵`` (zero velocity and acceleration at 0 and 1)."""
+    return s**3 * (10.0 - 15.0 * s + 6.0 * s**2)
+
+
+def _corner_path(phase: np.ndarray, cfg: TowelConfig, side: float, lift: float, offset: float,
+                 lay: float) -> np.ndarray:
+    """Path (n, 3) [m] of the ``side`` (+1 left, -1 right) corner at the phases (n,) in [0, 1].
+
+    The half ellipse and minimum-jerk time law of :func:`reference_fold_path`.
+    """
+    sigma = _min_jerk(phase)
+    x0 = cfg.near_edge_x
+    x1 = cfg.near_edge_x + cfg.size_x + offset
+    theta = math.pi * sigma
+    x = 0.5 * (x0 + x1) - 0.5 * (x1 - x0) * np.cos(theta)
+    z = cfg.rest_height + lift * np.sin(theta) + lay * sigma
+    return np.stack([x, np.full_like(x, cfg.center_y + side * 0.5 * cfg.size_y), z], axis=-1)
+
 
 def reference_fold_path(
     n_steps: int,
     config: TowelConfig | None = None,
     *,
-    lift_height: float = 0.14,
-    lay_offset: float = -0.02,
-    lay_height: float = 0.012,
+    lift_height: float = LIFT_HEIGHT,
+    lay_offset: float = LAY_OFFSET,
+    lay_height: float = LAY_HEIGHT,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Gripper paths of a good fold: lift, carry over, lay down.
 
@@ -59,21 +87,92 @@ def reference_fold_path(
         Paths of the left (y > 0) and right gripper [m], base frame.
     """
     n = positive_int(n_steps, "n_steps", minimum=2)
-    cfg = TowelConfig() if config is None else config
+    cfg = _config(config)
     lift = positive_float(lift_height, "lift_height")
     offset = float(finite_array(lay_offset, "lay_offset", ndim=0))
     lay = positive_float(lay_height, "lay_height", allow_zero=True)
     s = np.linspace(0.0, 1.0, n)
-    sigma = s**3 * (10.0 - 15.0 * s + 6.0 * s**2)
-    x0 = cfg.near_edge_x
-    x1 = cfg.near_edge_x + cfg.size_x + offset
-    theta = math.pi * sigma
-    x = 0.5 * (x0 + x1) - 0.5 * (x1 - x0) * np.cos(theta)
-    z = cfg.rest_height + lift * np.sin(theta) + lay * sigma
-    left = np.stack([x, np.full(n, cfg.center_y + 0.5 * cfg.size_y), z], axis=-1)
-    right = left.copy()
-    right[:, 1] = cfg.center_y - 0.5 * cfg.size_y
-    return left, right
+    return _corner_path(s, cfg, 1.0, lift, offset, lay), _corner_path(s, cfg, -1.0, lift, offset, lay)
+
+
+def demonstration_fold_paths(
+    rng: np.random.Generator,
+    n_steps: int,
+    spread: float = 1.0,
+    config: TowelConfig | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Gripper paths of a person's kinesthetic fold: roughly symmetric, not perfect.
+
+    A person folding the towel with both hands means the reference fold but
+    does not execute it exactly. Drawn here (standard deviations at
+    ``spread = 1``, every one scaled by ``spread``):
+
+    - the intent, shared by both hands: lift height
+      ``N(LIFT_HEIGHT, 4 cm)`` (clipped to 5-25 cm) and lay-down offset
+      ``N(LAY_OFFSET, 3 cm)``;
+    - per hand: its own lift ``N(0, 1 cm)`` on top of the shared one (at
+      least 2 cm in all); a smooth deviation
+      ``c_1 sin(pi g) + c_2 sin(2 pi g)`` per axis,
+      ``c_j ~ N(0, (d / j)²)`` with ``d = (2, 1.2, 1.5)`` cm along
+      (x, y, z), in the minimum-jerk phase ``g(s)`` of the time ``s`` in
+      [0, 1]; a lay-down point off by ``N(0, 1 cm)`` along x and y, blended
+      in as ``g(s)``; and a time warp ``s -> s + a sin(pi s) / pi``,
+      ``a ~ N(0, 0.05²)`` (clipped to ±0.3), so that one hand leads or lags
+      the other by up to about 0.1 s of a 4 s fold.
+
+    Both paths start exactly at the grasped corners, at rest, and end at
+    rest (every deviation has zero velocity and acceleration at both ends),
+    like a person's motion: executed as they are, their joint references
+    (rest to rest) need no acceleration spikes at the ends. Wider spreads
+    make the hands part further than the held edge allows now and then, and
+    a grip slips (as in the paper's first, exploratory rollouts).
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        Source of every random draw.
+    n_steps : int
+        Samples per path (>= 2), uniform in time, first at the grasp.
+    spread : float
+        Scale of all deviations (>= 0; 0 gives :func:`reference_fold_path`
+        exactly).
+    config : TowelConfig, optional
+        The towel (default ``TowelConfig()``).
+
+    Returns
+    -------
+    left, right : numpy.ndarray, shape (n_steps, 3)
+        Paths of the left (y > 0) and right gripper [m], base frame.
+    """
+    gen = rng_or_error(rng)
+    n = positive_int(n_steps, "n_steps", minimum=2)
+    k = positive_float(spread, "spread", allow_zero=True)
+    cfg = _config(config)
+    lift = float(np.clip(gen.normal(LIFT_HEIGHT, 0.04 * k), 0.05, 0.25))
+    offset = float(gen.normal(LAY_OFFSET, 0.03 * k))
+    s = np.linspace(0.0, 1.0, n)
+    sigma = _min_jerk(s)
+    # In the minimum-jerk phase: zero, with zero velocity and acceleration, at both ends.
+    harmonics = np.sin(np.pi * np.arange(1, 3)[:, None] * sigma)  # (2, n)
+    paths = []
+    for side in (1.0, -1.0):
+        arm_lift = max(lift + gen.normal(0.0, 0.01 * k), 0.02)
+        warp = np.clip(gen.normal(0.0, 0.05 * k), -0.3, 0.3)
+        phase = s + warp * np.sin(np.pi * s) / np.pi
+        coeff = gen.normal(0.0, 1.0, size=(2, 3)) * (k * np.array([0.02, 0.012, 0.015])) / np.arange(1, 3)[:, None]
+        lay_point = np.append(gen.normal(0.0, 0.01 * k, size=2), 0.0)
+        deviation = harmonics.T @ coeff + sigma[:, None] * lay_point
+        paths.append(_corner_path(phase, cfg, side, arm_lift, offset, LAY_HEIGHT) + deviation)
+    return paths[0], paths[1]
+
+
+def _config(config: TowelConfig | None) -> TowelConfig:
+    """``config``, or the default towel if None; ValueError if it is no TowelConfig."""
+    if config is None:
+        return TowelConfig()
+    if not isinstance(config, TowelConfig):
+        raise ValueError(f"config must be a TowelConfig, got {type(config).__name__}")
+    return config
 
 
 @dataclass
@@ -126,7 +225,7 @@ class TowelScene:
 
     def __init__(self, rng: np.random.Generator, config: TowelConfig | None = None,
                  camera: VirtualKinect | None = None, control_dt: float = 0.01) -> None:
-        cfg = TowelConfig() if config is None else config
+        cfg = _config(config)
         self.towel = Towel(cfg, rng_or_error(rng))
         self.table: Table = cfg.table
         self.camera = VirtualKinect() if camera is None else camera

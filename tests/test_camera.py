@@ -18,7 +18,7 @@ def flat_towel() -> Towel:
 
 def tilted_pose() -> np.ndarray:
     """The roof pose turned 10 degrees about the optical x axis and moved sideways."""
-    pose = look_down_pose((0.70, 0.05, TABLE.height), 1.3)
+    pose = look_down_pose(CFG.center + [0.02, 0.05, 0.0], 1.3)
     a = math.radians(10.0)
     rot_x = np.array([[1.0, 0.0, 0.0], [0.0, math.cos(a), -math.sin(a)], [0.0, math.sin(a), math.cos(a)]])
     pose[:3, :3] = pose[:3, :3] @ rot_x
@@ -40,13 +40,14 @@ def test_intrinsics_follow_the_field_of_view():
     assert 2 * math.degrees(math.atan(320.0 / cam.K[0, 0])) == pytest.approx(57.0)
 
 
-def test_default_pose_looks_straight_down_from_1_4_m_with_far_side_up():
+def test_default_pose_looks_straight_down_at_the_towel_from_1_4_m_with_far_side_up():
     cam = VirtualKinect()
-    assert np.allclose(cam.pose[:3, 3], [0.68, 0.0, TABLE.height + 1.4])
+    assert np.allclose(cam.pose[:3, 3], CFG.center + [0.0, 0.0, 1.4])
+    assert CFG.center[2] == TABLE.height
     rot = cam.pose[:3, :3]
     assert np.allclose(rot[:, 2], [0.0, 0.0, -1.0])  # optical z looks down
     assert np.linalg.det(rot) == pytest.approx(1.0)
-    uv, _ = cam.project([[0.9, 0.0, TABLE.height], [0.68, -0.2, TABLE.height]])
+    uv, _ = cam.project([CFG.center + [0.22, 0.0, 0.0], CFG.center + [0.0, -0.2, 0.0]])
     assert uv[0, 1] < 239.5  # farther from the robot = higher in the image
     assert uv[1, 0] > 319.5  # the robot's right = right in the image
 
@@ -66,7 +67,7 @@ def test_a_known_point_projects_where_K_says():
 
 def test_points_behind_the_camera_have_no_pixel():
     cam = VirtualKinect()
-    uv, depth = cam.project([[0.68, 0.0, 5.0]])
+    uv, depth = cam.project([CFG.center + [0.0, 0.0, 5.0]])
     assert depth[0] < 0 and np.all(np.isnan(uv))
 
 

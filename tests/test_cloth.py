@@ -39,9 +39,10 @@ def test_initial_state_is_the_flat_towel_with_both_corners_held():
     p = towel.positions
     assert p.shape == (CFG.n_x * CFG.n_y, 3)
     assert np.allclose(p[:, 2], CFG.table.height + CFG.thickness / 2)
-    assert np.allclose([p[:, 0].min(), p[:, 0].max()], [0.50, 0.86])
-    assert np.allclose([p[:, 1].min(), p[:, 1].max()], [-0.16, 0.16])
-    assert np.allclose(corners(towel), [[0.50, 0.16, p[0, 2]], [0.50, -0.16, p[0, 2]]])
+    near, half = CFG.near_edge_x, 0.5 * CFG.size_y
+    assert np.allclose([p[:, 0].min(), p[:, 0].max()], [near, near + CFG.size_x])
+    assert np.allclose([p[:, 1].min(), p[:, 1].max()], [CFG.center_y - half, CFG.center_y + half])
+    assert np.allclose(corners(towel), [[near, CFG.center_y + half, p[0, 2]], [near, CFG.center_y - half, p[0, 2]]])
     assert towel.grasped.tolist() == [True, True]
 
 
@@ -100,8 +101,8 @@ def test_pulling_the_corners_apart_releases_the_weaker_grip_and_its_corner_falls
     # Spread the grippers symmetrically along y until 20 % past the edge length.
     for k in range(1, 101):
         spread = target.copy()
-        spread[LEFT, 1] += 0.032 * k / 100
-        spread[RIGHT, 1] -= 0.032 * k / 100
+        spread[LEFT, 1] += 0.1 * CFG.size_y * k / 100
+        spread[RIGHT, 1] -= 0.1 * CFG.size_y * k / 100
         towel.step(DT, spread[LEFT], spread[RIGHT])
         if not towel.grasped.all():
             break
@@ -124,8 +125,8 @@ def test_bringing_the_grippers_together_never_releases():
     target = lift(towel, 0.12)
     for k in range(1, 101):
         close = target.copy()
-        close[LEFT, 1] -= 0.12 * k / 100
-        close[RIGHT, 1] += 0.12 * k / 100
+        close[LEFT, 1] -= 0.375 * CFG.size_y * k / 100
+        close[RIGHT, 1] += 0.375 * CFG.size_y * k / 100
         towel.step(DT, close[LEFT], close[RIGHT])
     assert towel.grasped.all()
     assert towel.grip_strain < 0
@@ -146,8 +147,8 @@ def test_reference_fold_ends_as_a_flat_rectangle_of_the_reference_size(reference
     assert reference_fold.grasped.all()
     extent_x = p[:, 0].max() - p[:, 0].min()
     extent_y = p[:, 1].max() - p[:, 1].min()
-    assert extent_x == pytest.approx(0.18, rel=0.10)
-    assert extent_y == pytest.approx(0.32, rel=0.10)
+    assert extent_x == pytest.approx(CFG.size_x / 2, rel=0.10)
+    assert extent_y == pytest.approx(CFG.size_y, rel=0.10)
     # Flat: two layers and a rounded crease, nothing standing up.
     assert p[:, 2].max() - CFG.table.height < 0.03
     # Rectangular footprint: the top view covers its bounding box almost fully.

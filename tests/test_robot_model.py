@@ -199,9 +199,9 @@ def test_stack_split_home_layout(model):
 
 
 def test_workspace_contains_the_default_task_workspace(model):
-    corners = np.array([[x, y, z] for x in (0.45, 0.95) for y in (-0.45, 0.45) for z in (-0.19, 0.25)])
-    assert model.workspace.contains(corners).all()
-    assert not model.workspace.contains([0.7, 0.0, model.table.z_top]).any()
+    corners = np.array([[x, y, z] for x in (0.40, 0.95) for y in (-0.45, 0.45) for z in (-0.199, 0.25)])
+    assert model.workspace.contains(corners).all()  # includes a gripper pinching a towel lying on the table
+    assert not model.workspace.contains([0.7, 0.0, model.table.z_top - 0.01]).any()  # never into the table
 
 
 @pytest.mark.parametrize(

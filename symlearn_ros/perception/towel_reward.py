@@ -43,32 +43,44 @@ Accelerations
 Weights (how they were chosen)
 ------------------------------
 Against the paper's Table II (first policy -4.8 ± 2.7 / -6.8 ± 3.0, converged
--1.2 to -1.5), measured on this project's simulated scene (towel 0.36 x 0.32 m,
-Kinect 640x480 at 1.4 m with 2.5 mm depth noise and 1 % dropouts,
-``sim_bridge.camera.KINECT_DEPTH_NOISE``/``KINECT_DROPOUT``);
-``benchmarks/bench_towel.py`` prints the shape and wrinkle figures:
+-1.2 to -1.5), measured on this project's simulated scene (towel 0.32 x 0.30 m,
+near edge at x = 0.40 m; Kinect 640x480 at 1.4 m with 2.5 mm depth noise and
+1 % dropouts, ``sim_bridge.camera.KINECT_DEPTH_NOISE``/``KINECT_DROPOUT``),
+every rollout scored as the node system scores it by
+:meth:`symlearn_ros.experiments.towel_task.TowelTask.evaluate` (the arms' IK,
+joint references, the towel folded by the grippers' forward kinematics);
+``benchmarks/bench_towel.py`` prints the figures:
 
-- ``acc_weight = 1`` s⁴/rad²: the robot IK (``symlearn_ros.robot``) of the
-  reference fold (4 s, 200 samples, gripper pointing down) has
-  ``mean(q̈²)`` ≈ 0.18 rad²/s⁴ (RMS 0.42 rad/s²) away from singularities,
-  R_acc ≈ -0.2; about -1.7 when the IK passes near the stretched-elbow
-  singularity with a joint-acceleration spike (≈ 20 rad/s²) around x = 0.8 m.
+- ``acc_weight = 1`` s⁴/rad²: the IK of the reference fold (4 s, 100 samples,
+  gripper pointing down) has ``mean(q̈²)`` = 0.317 rad²/s⁴ (RMS 0.56 rad/s²,
+  peaks 1.04 rad/s and 2.08 rad/s²), R_acc = -0.32; the teacher's
+  demonstrations -0.15 to -0.46 (mean -0.31); exploration-like folds up to
+  -0.97. (With the earlier towel, 0.36 x 0.32 m from x = 0.50 m, the fold
+  ended at x = 0.84 m, where the gripper cannot point down and the IK passes
+  near the stretched-elbow singularity: R_acc reached -1.7.)
 - ``shape_weight = 0.02`` per cm² and ``fill_weight = 4``: the reference fold
-  measures (0.328, 0.177) m with ``rho`` ≈ 1.01, R_shape ≈ -0.06; the unfolded
-  towel (0.36 x 0.32 m) scores -4.1; a fold whose grip slipped scores -6 to
-  -8 (sides 0.33 x 0.30 m, ``rho`` 1.4-1.8). Demonstrations with a few
-  centimetres of misplacement stay within -0.1 to -0.7: the cloth forgives
-  them, the wrinkle term sees them.
+  measures (0.306, 0.165) m with ``rho`` 1.027, R_shape = -0.12; the unfolded
+  towel (0.32 x 0.30 m) scores -3.9; a fold whose grip slipped -2.5 to -5.7
+  (sides 0.23-0.33 by 0.15-0.28 m, ``rho`` 1.3-1.6). Demonstrations that
+  keep both grips score -0.1 to -0.6 (the cloth forgives a few centimetres
+  of misplacement, the wrinkle term sees them), down to -2.8 when the towel
+  crumples.
 - ``wrinkle_weight = 15``: mean slope of the flat towel 0.054 (sensor noise
-  after smoothing; 0 without noise) → -0.8; reference fold 0.082 (the crease)
-  → -1.2; crumpled or badly laid folds 0.15-0.35 → -2 to -5.
+  after smoothing; 0 without noise) → -0.81; reference fold 0.063 (the
+  crease) → -0.95; uneven folds 0.07-0.36 → -1 to -5.4; crumpled folds (most
+  with a slipped grip) 0.36-0.83 → -5.4 to -12.5.
 
-Totals: the reference fold -1.5 with R_acc (converged range); twelve
-"roughly symmetric, not perfect" scripted demonstrations (random lift height,
-lay-down point and per-arm offsets of 1-3 cm) -4.8 ± 3.2 without R_acc (one
-slipped), i.e. about -5 ± 3 with it (first policy); wider, exploration-like
-perturbations -9.4 ± 2.7 (5 of 12 slipped). Without sensor noise the wrinkle
-terms are about 0.6 smaller in magnitude.
+Totals: the reference fold -1.36 to -1.39 over four camera-noise seeds
+(converged range). The teacher's demonstrations
+(:func:`sim_bridge.towel_scene.demonstration_fold_paths`, spread 1):
+-5.10 ± 4.27 for 24 of them (4 grips slipped); 108 over five seeds average
+-5.3 (sets of 12 to 24 from -3.30 ± 3.05 to -6.55 ± 4.55, 18 % slipped), i.e.
+the first policy's range, with a wider spread, as a slipped grip costs
+-11 to -15.5. Wider, exploration-like folds (spread 2.5): -11.9 ± 6.0, with
+6 of 12 slipped and 3 of 12 over a joint limit (a failed rollout: -20).
+Without sensor noise the wrinkle term is about 0.6 smaller in magnitude for
+flat and nearly flat folds (reference fold: -0.37), about 0.1 for crumpled
+ones.
 """
 
 from __future__ import annotations
@@ -79,7 +91,31 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from sim_bridge.cloth import TowelConfig
 from symlearn_ros.validation import finite_array, positive_float
+
+
+def reference_sides(towel: TowelConfig) -> tuple[float, float]:
+    """Reference sides ``(A_r, B_r)`` of eq. (12): the towel folded in half along x.
+
+    Parameters
+    ----------
+    towel : TowelConfig
+        The towel (its ``size_x`` is halved by the fold, ``size_y`` kept).
+
+    Returns
+    -------
+    a_ref, b_ref : float
+        The long and the short side of the folded towel [m], ``a_ref >= b_ref``.
+    """
+    if not isinstance(towel, TowelConfig):
+        raise ValueError(f"towel must be a TowelConfig, got {type(towel).__name__}")
+    half, width = 0.5 * towel.size_x, towel.size_y
+    return max(half, width), min(half, width)
+
+
+#: Reference sides of the default towel ``TowelConfig()`` [m] (0.30 and 0.16).
+A_REF, B_REF = reference_sides(TowelConfig())
 
 #: Default weights and filter sizes (see "Weights" above and :class:`TowelRewardConfig`).
 ACC_WEIGHT = 1.0
@@ -105,7 +141,8 @@ class TowelRewardConfig:
     ----------
     a_ref, b_ref : float
         Reference sides of the folded towel [m], ``a_ref >= b_ref``
-        (default: half of the 0.36 x 0.32 m towel).
+        (default: :data:`A_REF`, :data:`B_REF`, the default towel folded in
+        half; :func:`reference_sides` gives them for another towel).
     acc_weight : float
         Weight of ``mean(q̈²)`` [s⁴/rad²].
     shape_weight : float
@@ -121,8 +158,8 @@ class TowelRewardConfig:
         Erosion of the towel mask before averaging the slope [m].
     """
 
-    a_ref: float = 0.32
-    b_ref: float = 0.18
+    a_ref: float = A_REF
+    b_ref: float = B_REF
     acc_weight: float = ACC_WEIGHT
     shape_weight: float = SHAPE_WEIGHT
     fill_weight: float = FILL_WEIGHT
@@ -293,7 +330,7 @@ def fit_rectangle(mask: np.ndarray, depth: np.ndarray, K: object) -> RectangleFi
                         depth=z, corners=corners)
 
 
-def r_shape(mask: np.ndarray, depth: np.ndarray, K: object, a_ref: float = 0.32, b_ref: float = 0.18, *,
+def r_shape(mask: np.ndarray, depth: np.ndarray, K: object, a_ref: float = A_REF, b_ref: float = B_REF, *,
             shape_weight: float = SHAPE_WEIGHT, fill_weight: float = FILL_WEIGHT) -> float:
     """Shape term, eq. (12), plus the non-rectangularity term (module docstring).
 

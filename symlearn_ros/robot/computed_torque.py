@@ -198,7 +198,8 @@ class ComputedTorqueController:
     """Computed-torque tracking of a :class:`JointReference` by one arm.
 
     The reference is checked against the arm's velocity and acceleration
-    limits on construction. Every :meth:`command` call records the commanded
+    limits on construction. Every :meth:`command` call records (unless
+    ``record`` is off) the commanded
     joint acceleration ``a_cmd`` (for the paper's R_acc penalty on joint
     acceleration commands).
 
@@ -210,6 +211,9 @@ class ComputedTorqueController:
         7-joint reference.
     kp, kd : array_like, shape (7,), optional
         Gains [1/s²], [1/s]; default the arm config's.
+    record : bool, default True
+        Record every command's time and ``a_cmd``; off for an open-ended hold,
+        whose record would otherwise grow without bound.
 
     Raises
     ------
@@ -224,8 +228,10 @@ class ComputedTorqueController:
         reference: JointReference,
         kp: np.ndarray | None = None,
         kd: np.ndarray | None = None,
+        record: bool = True,
     ) -> None:
         self.arm = check_arm(arm)
+        self.record = bool(record)
         config = model.config(arm)
         if not isinstance(reference, JointReference) or reference.n_joints != 7:
             raise ValueError("reference must be a JointReference over the arm's 7 joints")
@@ -241,6 +247,8 @@ class ComputedTorqueController:
         self._data = self._model.createData()
         self._times: list[float] = []
         self._accelerations: list[np.ndarray] = []
+        #: a_cmd of the latest command (7,) [rad/s²].
+        self.last_acceleration = np.zeros(7)
 
     def command(self, t: float, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
         """Joint torques for the measured state at time ``t``.
@@ -264,8 +272,10 @@ class ComputedTorqueController:
         q_ref, dq_ref, ddq_ref = self.reference.evaluate(t)
         a_cmd = ddq_ref + self.kd * (dq_ref - dqm) + self.kp * (q_ref - qm)
         tau = pin.rnea(self._model, self._data, qm, dqm, a_cmd) + self._damping * dqm
-        self._times.append(float(t))
-        self._accelerations.append(a_cmd)
+        self.last_acceleration = a_cmd
+        if self.record:
+            self._times.append(float(t))
+            self._accelerations.append(a_cmd)
         return np.clip(tau, -self._effort, self._effort)
 
     @property

@@ -1,0 +1,98 @@
+"""The scripted kinesthetic teacher of the simulated robot.
+
+A person demonstrating a bimanual task moves both gravity-compensated arms by
+hand. Here the person's intended end-effector paths come from the task's
+demonstration generator (:func:`symlearn_ros.tasks.task_demos`: noisy, only
+roughly symmetric, as a person's would be); the teacher turns them into
+joint-space targets with the arms' IK (gripper pointing down, as the paper
+keeps the end-effector aligned) and the simulator pulls the arms along them
+with a joint-space impedance (:meth:`sim_bridge.dynamics.DualArmSim.kinesthetic_step`),
+which adds the lag and small deviations of a human hand.
+
+Demonstration ``index`` of ``count`` drawn with ``seed`` is the ``index``-th
+of ``task_demos(task, count, default_rng(seed))``: the same demonstrations the
+ROS-free studies use for the same seed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from symlearn_ros.robot.ik import ArmIK
+from symlearn_ros.robot.model import ARMS, DualArmModel
+from symlearn_ros.tasks import task_demos, task_spec
+from symlearn_ros.validation import positive_int
+
+
+@dataclass(frozen=True)
+class TeachPlan:
+    """Joint targets of one demonstration.
+
+    Attributes
+    ----------
+    q_left, q_right : numpy.ndarray, shape (N, 7)
+        Joint targets [rad], uniform in time.
+    duration : float
+        Duration of the motion [s]; sample ``i`` is due at ``i * duration / (N - 1)``.
+    ee_left, ee_right : numpy.ndarray, shape (N, 3)
+        The intended end-effector paths [m].
+    """
+
+    q_left: np.ndarray
+    q_right: np.ndarray
+    duration: float
+    ee_left: np.ndarray
+    ee_right: np.ndarray
+
+    def targets(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Joint targets (7,), (7,) at time ``t`` [s] from the start (held after the end)."""
+        n = self.q_left.shape[0]
+        s = np.clip(t / self.duration, 0.0, 1.0) * (n - 1)
+        i = min(int(s), n - 2)
+        a = s - i
+        return (1 - a) * self.q_left[i] + a * self.q_left[i + 1], (1 - a) * self.q_right[i] + a * self.q_right[i + 1]
+
+
+class Teacher:
+    """Plans demonstrations for both arms.
+
+    Parameters
+    ----------
+    model : DualArmModel
+    """
+
+    def __init__(self, model: DualArmModel) -> None:
+        self.model = model
+        self._ik = {arm: ArmIK(model, arm) for arm in ARMS}
+
+    def plan(self, task: str, seed: int, index: int, count: int) -> TeachPlan:
+        """Joint targets of demonstration ``index`` of ``count`` of ``task`` drawn with ``seed``.
+
+        Raises
+        ------
+        ValueError
+            Unknown task, ``index >= count``, or a demonstration the arms cannot
+            reach (the IK error names the point).
+        """
+        n = positive_int(count, "count", minimum=2)
+        i = positive_int(index, "index", minimum=0, maximum=n - 1)
+        spec = task_spec(task)
+        left, right = task_demos(task, n, np.random.default_rng(int(seed)))
+        paths = {"left": left[i], "right": right[i]}
+        joints = {}
+        for arm in ARMS:
+            home = self.model.config(arm).home
+            _, rotation = self.model.fk(arm, home)
+            joints[arm] = self._ik[arm].solve(paths[arm], home, rotation).q
+        return TeachPlan(joints["left"], joints["right"], spec.duration, paths["left"], paths["right"])
+
+    def grasp_configuration(self, points: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """Joint positions (7,) per arm with the grippers at ``points[arm]`` (3,), pointing down."""
+        out = {}
+        for arm in ARMS:
+            home = self.model.config(arm).home
+            _, rotation = self.model.fk(arm, home)
+            out[arm] = self._ik[arm].solve(np.asarray(points[arm], dtype=float)[None], home, rotation).q[0]
+        return out

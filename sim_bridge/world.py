@@ -1,0 +1,205 @@
+"""The simulated world behind the ``sim_bridge`` node (ROS-free).
+
+:class:`SimWorld` owns the arm dynamics (:class:`~sim_bridge.dynamics.DualArmSim`),
+the optional towel scene with its roof camera
+(:class:`~sim_bridge.towel_scene.TowelScene`), the grippers and the scripted
+teacher. One :meth:`SimWorld.step` is one control period: the arm dynamics
+run ``substeps`` physics steps under the (zero-order-held) joint torques, and
+the cloth advances whenever a full cloth period has elapsed, its held corners
+following the grippers' forward kinematics. Time is a single monotonic sim
+clock that resets never rewind (``/clock`` must not jump back).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sim_bridge.camera import KINECT_DEPTH_NOISE, KINECT_DROPOUT, VirtualKinect
+from sim_bridge.dynamics import DualArmSim
+from sim_bridge.teacher import TeachPlan, Teacher
+from sim_bridge.towel_scene import TowelScene
+from symlearn_ros.robot.model import ARMS, DualArmModel
+from symlearn_ros.tasks import task_spec
+from symlearn_ros.validation import finite_array, positive_float, positive_int
+
+#: Period of the cloth simulation [s] (the towel scene's control step).
+CLOTH_DT = 0.01
+#: Velocity gain of the watchdog hold [1/s]: torques = gravity - HOLD_DAMPING * M_jj * dq.
+HOLD_DAMPING = 20.0
+
+
+class SimWorld:
+    """Arms, towel, camera, grippers and teacher on one sim clock.
+
+    Parameters
+    ----------
+    model : DualArmModel, optional
+    control_dt : float
+        Control period [s] (one :meth:`step`), e.g. 0.002 for 500 Hz.
+    substeps : int
+        Physics steps per control period.
+    seed : int
+        Seeds the cloth (grip strengths) and the camera noise.
+    camera_noise : bool
+        Kinect-like depth noise and dropouts in rendered images.
+    """
+
+    def __init__(
+        self,
+        model: DualArmModel | None = None,
+        control_dt: float = 0.002,
+        substeps: int = 2,
+        seed: int = 0,
+        camera_noise: bool = True,
+    ) -> None:
+        self.model = DualArmModel() if model is None else model
+        self.control_dt = positive_float(control_dt, "control_dt")
+        self.substeps = positive_int(substeps, "substeps")
+        if CLOTH_DT / self.control_dt < 1.0 - 1e-9:
+            raise ValueError(f"control_dt must be at most the cloth period {CLOTH_DT} s, got {control_dt}")
+        self.arms = DualArmSim(self.model)
+        self.teacher = Teacher(self.model)
+        self.seed = int(seed)
+        self.camera_noise = bool(camera_noise)
+        self.time = 0.0
+        self.task = ""
+        self.scene: TowelScene | None = None
+        self.gripper_open = {arm: False for arm in ARMS}
+        self._plan: TeachPlan | None = None
+        self._plan_start = 0.0
+        self._cloth_clock = 0.0
+        self._home_inertia = np.concatenate([np.diag(self.model.mass_matrix(a, self.model.config(a).home)) for a in ARMS])
+
+    # ------------------------------------------------------------------ reset
+    def reset(self, task: str = "", seed: int = 0, demo_index: int = 0, demo_count: int = 0, q: object | None = None) -> str:
+        """Put the world in the initial state of a task (see ResetSim.srv).
+
+        Parameters
+        ----------
+        task : str
+            ``""`` (arms at home, no scene) or a task name.
+        seed, demo_index, demo_count : int
+            With ``demo_count >= 2``: arms at the start of that teacher
+            demonstration. Otherwise the task's default start (towel: the
+            grippers on the near corners; path tasks: home).
+        q : array_like, shape (14,), optional
+            Explicit joint positions (left then right) overriding the above.
+
+        Returns
+        -------
+        str
+            What was done, for logs and the service response.
+
+        Raises
+        ------
+        ValueError
+            Unknown task, bad indices, unreachable start or joint limits.
+        """
+        spec = task_spec(task) if task else None
+        self._plan = None
+        self.gripper_open = {arm: False for arm in ARMS}
+        self.scene = None
+        if spec is not None and spec.scene == "towel":
+            camera = VirtualKinect(
+                rng=np.random.default_rng(self.seed + 1),
+                depth_noise=KINECT_DEPTH_NOISE if self.camera_noise else 0.0,
+                dropout=KINECT_DROPOUT if self.camera_noise else 0.0,
+            )
+            self.scene = TowelScene(np.random.default_rng([self.seed, int(seed) & 0xFFFFFFFF]), camera=camera, control_dt=CLOTH_DT)
+        if q is not None:
+            q_left, q_right = self.model.split(finite_array(q, "joint_positions", shape=(14,)))
+            what = "arms at the given joint positions"
+        elif spec is not None and demo_count >= 2:
+            plan = self.teacher.plan(task, seed, demo_index, demo_count)
+            q_left, q_right = plan.q_left[0], plan.q_right[0]
+            what = f"arms at the start of demonstration {demo_index} of {demo_count} (seed {seed})"
+        elif self.scene is not None:
+            corners = self.scene.towel.positions[self.scene.towel.corner_indices]
+            grasp = self.teacher.grasp_configuration({"left": corners[0], "right": corners[1]})
+            q_left, q_right = grasp["left"], grasp["right"]
+            what = "grippers on the towel's near corners"
+        else:
+            q_left, q_right = self.model.split(self.model.home())
+            what = "arms at home"
+        self.arms.reset(q_left, q_right)
+        self.task = task
+        self._cloth_clock = 0.0
+        if self.scene is not None:
+            self.scene.reset()
+            what += ", towel flat with both near corners held"
+        return what
+
+    # -------------------------------------------------------------- teaching
+    def begin_demonstration(self, task: str, seed: int, index: int, count: int) -> float:
+        """Start guiding the arms through a teacher demonstration; returns its duration [s]."""
+        self._plan = self.teacher.plan(task, seed, index, count)
+        self._plan_start = self.time
+        return self._plan.duration
+
+    @property
+    def teaching(self) -> bool:
+        """Whether a demonstration is in progress."""
+        return self._plan is not None
+
+    @property
+    def teaching_progress(self) -> float:
+        """Fraction of the current demonstration done, in [0, 1] (1 when none)."""
+        if self._plan is None:
+            return 1.0
+        return min(1.0, (self.time - self._plan_start) / self._plan.duration)
+
+    def end_demonstration(self) -> None:
+        """Stop guiding (the arms are then held by the effort commands again)."""
+        self._plan = None
+
+    # ------------------------------------------------------------------ step
+    def hold_torques(self) -> tuple[np.ndarray, np.ndarray]:
+        """Torques that bring the arms to rest where they are (watchdog).
+
+        Gravity compensation plus a velocity damping ``HOLD_DAMPING * M_jj * q̇``:
+        the arms neither fall nor keep moving when commands stop arriving.
+        """
+        g_left, g_right = self.arms.gravity_compensation()
+        brake = HOLD_DAMPING * self._home_inertia * self.arms.dq
+        return g_left - brake[:7], g_right - brake[7:]
+
+    def step(self, tau_left: object, tau_right: object) -> tuple[np.ndarray, np.ndarray]:
+        """Advance one control period under effort commands (ignored while teaching).
+
+        Returns
+        -------
+        applied_left, applied_right : numpy.ndarray, shape (7,)
+            Motor torques after saturation [N·m] (gravity compensation while teaching).
+        """
+        dt = self.control_dt / self.substeps
+        if self._plan is not None:
+            for k in range(self.substeps):
+                t = self.time + (k + 1) * dt - self._plan_start
+                q_l, q_r = self._plan.targets(t)
+                self.arms.kinesthetic_step(q_l, q_r, dt)
+            applied = self.arms.gravity_compensation()
+            if self.time + self.control_dt - self._plan_start >= self._plan.duration + 0.5:
+                self._plan = None  # the teacher lets go half a second after the end
+        else:
+            for _ in range(self.substeps):
+                applied = self.arms.step(tau_left, tau_right, dt)
+        self.time += self.control_dt
+        self._cloth_clock += self.control_dt
+        if self.scene is not None and self._cloth_clock >= CLOTH_DT - 1e-9:
+            self._cloth_clock -= CLOTH_DT
+            grips = [None if self.gripper_open[arm] else self.gripper_position(arm) for arm in ARMS]
+            self.scene.step(grips[0], grips[1])
+        return applied
+
+    def gripper_position(self, arm: str) -> np.ndarray:
+        """Current gripper position (3,) [m] from forward kinematics."""
+        q, _ = self.arms.arm_state(arm)
+        return self.model.fk(arm, q)[0]
+
+    def open_gripper(self, arm: str) -> None:
+        """Release what the gripper holds (until the next reset)."""
+        self.gripper_open[arm] = True
+
+    def render(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """Colour (H, W, 3) uint8 and depth (H, W) float32 [m] images, or None without a scene."""
+        return None if self.scene is None else self.scene.render()

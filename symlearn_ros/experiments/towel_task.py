@@ -1,0 +1,357 @@
+"""The towel-folding task of Section V-B, scored without ROS as the node system scores it.
+
+Task constants
+--------------
+ProMPs of :data:`N_BASIS` = 15 basis functions per axis with width
+:data:`WIDTH` = 0.0167 (the paper's); trajectories of :data:`N_STEPS` samples
+over :data:`DURATION` seconds; the paper's protocol of :data:`UPDATES` = 5
+updates of :data:`ROLLOUTS` = 12 rollouts, reusing the previous
+:data:`REUSE` = 12. The paper gives no KL bound; :data:`EPSILON` is the
+learner's default.
+
+Demonstrations
+--------------
+:func:`demos` draws a person's kinesthetic folds with
+:func:`sim_bridge.towel_scene.demonstration_fold_paths` (roughly symmetric,
+not perfect). The scripted teacher of the simulated robot uses the same
+function, through :func:`symlearn_ros.tasks.task_demos`.
+
+Scoring a rollout (:meth:`TowelTask.evaluate`)
+----------------------------------------------
+1. IK of both arms' paths (:class:`~symlearn_ros.robot.ik.ArmIK`), the
+   gripper held at its home rotation (pointing down), seeded from the
+   configuration that grasps the towel's near corner (the IK of the corner
+   from the home pose: where the arm is when the rollout starts).
+2. Joint references (:class:`~symlearn_ros.robot.computed_torque.JointReference`,
+   the rollout's samples ``DURATION / (N_STEPS - 1)`` apart) and their check
+   against the joint velocity and acceleration limits.
+3. ``R_acc`` from the references' accelerations at the rollout's sample
+   times, left arm then right arm (N, 14): what the arm executor records
+   (``a_cmd`` at every sample time) but for the feedback terms of its
+   sampled loop (see below).
+4. The cloth fold (:class:`~sim_bridge.towel_scene.TowelScene`, 10 ms steps)
+   with each held corner following the forward kinematics of its arm's joint
+   reference, so the towel sees what the robot does, not the commanded
+   Cartesian path. The corners start where the towel lies; a rollout that
+   starts away from them drags them there in the first cloth step (a
+   demonstration starts on them; learned rollouts start within millimetres).
+5. Both grippers open at the end, the towel settles for :data:`SETTLE_TIME`,
+   the roof Kinect (with depth noise and dropouts) renders it, and
+   :func:`~symlearn_ros.perception.towel_reward.towel_reward` scores it.
+
+A rollout whose IK fails, whose reference exceeds a joint limit, or whose
+towel the camera does not find is *failed*: it is not executed (or cannot be
+scored) and gets :data:`FAILURE_REWARD` with the reason, no exception.
+
+Why the reference and not a simulated execution
+-----------------------------------------------
+Measured by ``benchmarks/bench_towel.py`` on the reference fold: executed
+with computed torque at 500 Hz in :class:`~sim_bridge.dynamics.DualArmSim`
+(1 ms physics steps, as the simulated world runs it), the grippers track the
+reference's forward kinematics within 0.020 mm RMS (0.056 mm at most), no
+control step saturates (peak |tau_s1| 44.3 of 50 N·m), and the towel folded
+by the executed grippers scores -1.382 against -1.390 for the reference's
+(the cloth's response to 0.06 mm is of the size of the camera-noise spread
+between seeds). The recorded ``a_cmd`` has ``mean(q̈²)`` 0.357 rad²/s⁴
+against the reference's 0.317 (R_acc -0.36 / -0.32): the feedback terms of
+the sampled loop act on the light wrist joints (up to 0.3 rad/s² on w0 and
+w2, which barely move the gripper), a discretization effect that shrinks
+with the steps (0.336 at 1 kHz control and 0.5 ms physics). The execution
+would add 0.3 s to the 0.7 s of a rollout; scoring the reference keeps a
+rollout cheaper and free of integrator details, at the price of an R_acc
+about 11 % smaller in magnitude than the node system's.
+
+The task does not apply the robot configuration's workspace box: its floor
+(z >= -0.195 m) lies above the grasped corners (z = -0.198 m, the particle
+centres of the towel on the table top).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sim_bridge.camera import KINECT_DEPTH_NOISE, KINECT_DROPOUT, VirtualKinect
+from sim_bridge.cloth import Towel, TowelConfig
+from sim_bridge.towel_scene import FoldResult, TowelScene, demonstration_fold_paths
+from symlearn_ros.perception.towel_reward import TowelRewardConfig, reference_sides, towel_reward
+from symlearn_ros.robot.computed_torque import JointReference, TrajectoryLimitError
+from symlearn_ros.robot.ik import ArmIK, IKError
+from symlearn_ros.robot.model import ARMS, DualArmModel, check_arm
+from symlearn_ros.validation import finite_array, positive_float, positive_int, rng_or_error
+
+#: ProMP basis functions per axis ``M`` and their width ``h`` (paper, Section V-B).
+N_BASIS = 15
+WIDTH = 0.0167
+#: Samples of a trajectory, uniform in time over :data:`DURATION`.
+N_STEPS = 100
+#: Movement duration [s].
+DURATION = 4.0
+#: Time the towel settles after the grippers open, before the final image [s].
+SETTLE_TIME = 1.0
+#: Period of the cloth simulation [s].
+CLOTH_DT = 0.01
+#: Learning protocol of Table II: updates, rollouts per update, reused rollouts.
+UPDATES = 5
+ROLLOUTS = 12
+REUSE = 12
+#: REPS KL bound (not given in the paper; the learner's default).
+EPSILON = 1.0
+#: Deviation scale of the teacher's demonstrations (``demonstration_fold_paths``).
+DEMO_SPREAD = 1.0
+#: Reward of a failed rollout (IK failure, joint limit, towel not seen): below
+#: every executed fold measured (the worst, crumpled folds with a slipped grip,
+#: score -11 to -15.5).
+FAILURE_REWARD = -20.0
+
+
+def demos(k: int, rng: np.random.Generator, *, n_steps: int = N_STEPS, spread: float = DEMO_SPREAD,
+          config: TowelConfig | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """A person's kinesthetic towel folds (see :func:`~sim_bridge.towel_scene.demonstration_fold_paths`).
+
+    Parameters
+    ----------
+    k : int
+        Number of demonstrations (>= 2).
+    rng : numpy.random.Generator
+        Source of every random draw.
+    n_steps : int
+        Samples per demonstration ``N_t``.
+    spread : float
+        Deviation scale (1: a teacher's demonstrations).
+    config : TowelConfig, optional
+        The towel (default ``TowelConfig()``).
+
+    Returns
+    -------
+    left, right : numpy.ndarray, shape (k, n_steps, 3)
+        Gripper positions [m] of the left (first) and right arm, base frame.
+    """
+    count = positive_int(k, "k", minimum=2)
+    gen = rng_or_error(rng)
+    pairs = [demonstration_fold_paths(gen, n_steps, spread, config) for _ in range(count)]
+    return np.stack([p[0] for p in pairs]), np.stack([p[1] for p in pairs])
+
+
+@dataclass(frozen=True)
+class TowelRollout:
+    """The outcome of one scored towel rollout.
+
+    Attributes
+    ----------
+    reward : float
+        ``R_acc + R_shape + R_wrinkle`` (eq. 11), or :data:`FAILURE_REWARD`.
+    failure : str
+        Why the rollout failed (``""`` if it did not).
+    terms : dict of str to float
+        ``{"acc", "shape", "wrinkle"}`` terms (empty if the rollout failed
+        before the towel was seen).
+    grasped : numpy.ndarray, shape (2,), bool
+        Whether the left and right corners were still held at the end of the
+        motion (False, False if the rollout was not executed).
+    fold : FoldResult or None
+        Final towel state and images (None if not executed).
+    """
+
+    reward: float
+    failure: str = ""
+    terms: dict[str, float] = field(default_factory=dict)
+    grasped: np.ndarray = field(default_factory=lambda: np.zeros(2, dtype=bool))
+    fold: FoldResult | None = None
+
+    @property
+    def ok(self) -> bool:
+        """Whether the rollout was executed and scored."""
+        return not self.failure
+
+
+class TowelTask:
+    """Scores towel-fold rollouts like the node system (see the module docstring).
+
+    Parameters
+    ----------
+    model : DualArmModel, optional
+        Robot model (default: loaded from the default location).
+    towel : TowelConfig, optional
+        The towel (default ``TowelConfig()``).
+    reward : TowelRewardConfig, optional
+        Reward references and weights (default: the default weights with the
+        references of ``towel`` folded in half, :func:`reference_sides`).
+    n_steps : int
+        Samples of every rollout path.
+    duration : float
+        Duration of the motion [s].
+    settle_time : float
+        Time between opening the grippers and the final image [s].
+    camera_noise : bool
+        Kinect-like depth noise and dropouts (the reward's calibration).
+
+    Attributes
+    ----------
+    model : DualArmModel
+    towel : TowelConfig
+    reward : TowelRewardConfig
+    n_steps : int
+    duration, settle_time, dt : float
+        ``dt`` is the rollout's sample period ``duration / (n_steps - 1)`` [s].
+    grasp : dict of str to numpy.ndarray, shape (7,)
+        Joint positions [rad] of each arm with its gripper on its towel corner.
+    rotation : dict of str to numpy.ndarray, shape (3, 3)
+        Gripper rotation held by the IK (the home rotation, pointing down).
+    cloth_times : numpy.ndarray, shape (duration / CLOTH_DT + 1,)
+        Times [s] of the gripper positions handed to the cloth, one per cloth step.
+    """
+
+    def __init__(self, model: DualArmModel | None = None, towel: TowelConfig | None = None,
+                 reward: TowelRewardConfig | None = None, *, n_steps: int = N_STEPS,
+                 duration: float = DURATION, settle_time: float = SETTLE_TIME, camera_noise: bool = True) -> None:
+        self.model = DualArmModel() if model is None else model
+        self.towel = TowelConfig() if towel is None else towel
+        if not isinstance(self.towel, TowelConfig):
+            raise ValueError(f"towel must be a TowelConfig, got {type(self.towel).__name__}")
+        if reward is None:
+            a_ref, b_ref = reference_sides(self.towel)
+            reward = TowelRewardConfig(a_ref=a_ref, b_ref=b_ref)
+        if not isinstance(reward, TowelRewardConfig):
+            raise ValueError(f"reward must be a TowelRewardConfig, got {type(reward).__name__}")
+        self.reward = reward
+        self.n_steps = positive_int(n_steps, "n_steps", minimum=2)
+        self.duration = positive_float(duration, "duration")
+        self.settle_time = positive_float(settle_time, "settle_time", allow_zero=True)
+        self.dt = self.duration / (self.n_steps - 1)
+        self.camera_noise = bool(camera_noise)
+        self._ik = {arm: ArmIK(self.model, arm) for arm in ARMS}
+        self.rotation = {arm: self.model.fk(arm, self.model.config(arm).home)[1] for arm in ARMS}
+        flat = Towel(self.towel, np.random.default_rng(0))
+        corners = flat.positions[flat.corner_indices]  # left, right
+        self.grasp = {arm: self._ik[arm].solve(corner[None], self.model.config(arm).home, self.rotation[arm]).q[0]
+                      for arm, corner in zip(ARMS, corners)}
+        self.cloth_times = np.linspace(0.0, self.duration, round(self.duration / CLOTH_DT) + 1)
+
+    # ---------------------------------------------------------------- parts
+    def plan(self, arm: str, path: object) -> JointReference:
+        """Joint reference of one arm for its rollout path.
+
+        Parameters
+        ----------
+        arm : {"left", "right"}
+        path : array_like, shape (n_steps, 3)
+            Gripper positions [m], base frame, uniform in time over ``duration``.
+
+        Returns
+        -------
+        JointReference
+            Starting at time 0, sample period :attr:`dt`, within the joint limits.
+
+        Raises
+        ------
+        IKError
+            If a point of the path cannot be reached.
+        TrajectoryLimitError
+            If the reference exceeds a joint velocity or acceleration limit.
+        ValueError
+            If the path is malformed.
+        """
+        points = finite_array(path, f"{check_arm(arm)}_path", shape=(self.n_steps, 3))
+        q_path = self._ik[arm].solve(points, self.grasp[arm], self.rotation[arm]).q
+        reference = JointReference(q_path, self.dt)
+        config = self.model.config(arm)
+        reference.check_limits(config.velocity_limit, config.acceleration_limit, config.joint_names)
+        return reference
+
+    def joint_accelerations(self, references: dict[str, JointReference]) -> np.ndarray:
+        """Reference accelerations at the rollout's sample times, shape (n_steps, 14) [rad/s²], left then right."""
+        times = np.arange(self.n_steps) * self.dt
+        return np.hstack([np.array([references[arm].evaluate(t)[2] for t in times]) for arm in ARMS])
+
+    def gripper_paths(self, references: dict[str, JointReference]) -> tuple[np.ndarray, np.ndarray]:
+        """Forward kinematics of the references at :attr:`cloth_times`: left, right, each (n, 3) [m]."""
+        out = []
+        for arm in ARMS:
+            q = np.array([references[arm].evaluate(t)[0] for t in self.cloth_times])
+            out.append(self.model.fk_path(arm, q)[0])
+        return out[0], out[1]
+
+    def score(self, grippers_left: object, grippers_right: object, joint_accelerations: object,
+              rng: np.random.Generator | int, snapshot_times: Sequence[float] = ()) -> TowelRollout:
+        """Fold the towel with the grippers on the given paths and score the result.
+
+        Parameters
+        ----------
+        grippers_left, grippers_right : array_like, shape (n, 3)
+            Gripper positions [m] at :attr:`cloth_times` (``n`` of them).
+        joint_accelerations : array_like, shape (n_samples, 14)
+            Joint accelerations of the rollout for ``R_acc`` [rad/s²].
+        rng : numpy.random.Generator or int
+            Seeds the towel's grip strengths and the camera noise (an int is
+            a seed; a Generator is advanced).
+        snapshot_times : sequence of float
+            Extra images [s from the start], see :meth:`TowelScene.run_fold`
+            (they draw camera noise too, see :meth:`evaluate`).
+
+        Returns
+        -------
+        TowelRollout
+        """
+        n = self.cloth_times.size
+        grip_l = finite_array(grippers_left, "grippers_left", shape=(n, 3))
+        grip_r = finite_array(grippers_right, "grippers_right", shape=(n, 3))
+        towel_rng, camera_rng = _generator(rng).spawn(2)
+        noise = {"depth_noise": KINECT_DEPTH_NOISE, "dropout": KINECT_DROPOUT} if self.camera_noise else {}
+        camera = VirtualKinect(rng=camera_rng, **noise)
+        scene = TowelScene(towel_rng, self.towel, camera=camera, control_dt=CLOTH_DT)
+        fold = scene.run_fold(grip_l, grip_r, self.duration, self.settle_time, snapshot_times)
+        try:
+            total, terms = towel_reward(fold.rgb, fold.depth, camera.K, joint_accelerations, self.reward)
+        except ValueError as exc:  # the images are well formed: the towel was not found
+            return TowelRollout(FAILURE_REWARD, f"towel not scored: {exc}", grasped=fold.grasped, fold=fold)
+        return TowelRollout(total, terms=terms, grasped=fold.grasped, fold=fold)
+
+    # ------------------------------------------------------------ rollouts
+    def evaluate(self, left: object, right: object, rng: np.random.Generator | int,
+                 snapshot_times: Sequence[float] = ()) -> TowelRollout:
+        """Score one rollout: IK, references, limits, cloth fold, images, reward.
+
+        Parameters
+        ----------
+        left, right : array_like, shape (n_steps, 3)
+            Gripper paths [m], base frame, uniform in time over ``duration``.
+        rng : numpy.random.Generator or int
+            Seeds the towel's grip strengths and the camera noise; the same
+            seed and paths give the same outcome.
+        snapshot_times : sequence of float
+            Extra images [s from the start] kept in ``fold.snapshots``. They
+            draw camera noise too, so the final image's noise, and the reward
+            (by a few hundredths), differ from a rollout without them.
+
+        Returns
+        -------
+        TowelRollout
+            With ``failure`` set and :data:`FAILURE_REWARD` if a point is out
+            of reach, a joint limit is exceeded or the towel is not found.
+
+        Raises
+        ------
+        ValueError
+            If the paths are malformed (wrong shape, NaN) or ``rng`` is neither
+            a Generator nor an int.
+        """
+        paths = {"left": finite_array(left, "left", shape=(self.n_steps, 3)),
+                 "right": finite_array(right, "right", shape=(self.n_steps, 3))}
+        references = {}
+        for arm in ARMS:
+            try:
+                references[arm] = self.plan(arm, paths[arm])
+            except (IKError, TrajectoryLimitError) as exc:
+                return TowelRollout(FAILURE_REWARD, f"{arm} arm: {exc}")
+        return self.score(*self.gripper_paths(references), self.joint_accelerations(references), rng,
+                          snapshot_times)
+
+
+def _generator(rng: object) -> np.random.Generator:
+    """``rng`` itself if a Generator, a new one seeded with it if an int; else ValueError naming ``rng``."""
+    if isinstance(rng, (int, np.integer)) and not isinstance(rng, bool):
+        return np.random.default_rng(int(rng))
+    return rng_or_error(rng)

@@ -1,0 +1,231 @@
+"""Execution of one Cartesian rollout by one arm (ROS-free core of arm_executor).
+
+An arm is always in one of three phases, and :meth:`ArmRolloutExecutor.command`
+returns the computed-torque command of the current one for every measured
+joint state:
+
+* **hold**: keep the joints where they are. If the arm is displaced by more
+  than :data:`RELATCH_TOLERANCE` (the simulator was reset, a teacher moved
+  it), the hold point re-latches to where the arm now is instead of pulling
+  it back.
+* **approach**: a minimum-jerk joint motion from where the arm was when the
+  rollout arrived to the IK solution of its first point, ending exactly at
+  the rollout's common start time (so both arms start together).
+* **track**: the rest-to-rest cubic-spline reference through the IK solution
+  of every point (:class:`~symlearn_ros.robot.computed_torque.JointReference`).
+
+While tracking, the state at every rollout sample time ``start + i dt`` is
+recorded; at the end :meth:`ArmRolloutExecutor.outcome` gives the executed
+end-effector path, the tracking error against the commanded path and the
+commanded joint accelerations (for R_acc).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from symlearn_ros.robot.computed_torque import ComputedTorqueController, JointReference
+from symlearn_ros.robot.ik import ArmIK
+from symlearn_ros.robot.model import DualArmModel, check_arm
+from symlearn_ros.validation import finite_array, positive_float
+
+#: Joint displacement [rad] beyond which a hold re-latches to the measured pose.
+RELATCH_TOLERANCE = 0.05
+#: Samples of the minimum-jerk approach reference.
+APPROACH_SAMPLES = 40
+
+
+def min_jerk_path(q0: np.ndarray, q1: np.ndarray, n: int) -> np.ndarray:
+    """``n`` samples (n, 7) of a minimum-jerk joint motion from q0 to q1 (uniform in time)."""
+    s = np.linspace(0.0, 1.0, n)[:, None]
+    return q0 + (q1 - q0) * (s**3 * (10.0 - 15.0 * s + 6.0 * s**2))
+
+
+@dataclass
+class RolloutOutcome:
+    """What one arm did during a rollout.
+
+    Attributes
+    ----------
+    executed : numpy.ndarray, shape (N, 3)
+        End-effector positions at the rollout's sample times [m].
+    errors : numpy.ndarray, shape (N,)
+        Distance to the commanded positions [m].
+    joint_positions : numpy.ndarray, shape (N, 7)
+        Measured joint positions [rad].
+    joint_accelerations : numpy.ndarray, shape (N, 7)
+        Commanded joint accelerations ``a_cmd`` [rad/s²].
+    """
+
+    executed: np.ndarray
+    errors: np.ndarray
+    joint_positions: np.ndarray
+    joint_accelerations: np.ndarray
+
+    @property
+    def rms_error(self) -> float:
+        """RMS tracking error [m]."""
+        return float(np.sqrt(np.mean(self.errors**2)))
+
+    @property
+    def max_error(self) -> float:
+        """Largest tracking error [m]."""
+        return float(np.max(self.errors))
+
+
+class ArmRolloutExecutor:
+    """Hold / approach / track state machine of one arm (see module docstring).
+
+    Parameters
+    ----------
+    model : DualArmModel
+    arm : {"left", "right"}
+    ik_tolerance : float
+        Largest accepted IK position error [m].
+    """
+
+    def __init__(self, model: DualArmModel, arm: str, ik_tolerance: float = 1e-3) -> None:
+        self.model = model
+        self.arm = check_arm(arm)
+        self.config = model.config(arm)
+        self.ik = ArmIK(model, arm, tolerance=ik_tolerance)
+        self._hold_q: np.ndarray | None = None
+        self._hold_ctrl: ComputedTorqueController | None = None
+        self._approach: ComputedTorqueController | None = None
+        self._track: ComputedTorqueController | None = None
+        self._targets = np.zeros((0, 3))
+        self._sample_times = np.zeros(0)
+        self._recorded: list[tuple[np.ndarray, np.ndarray]] = []
+
+    # --------------------------------------------------------------- status
+    @property
+    def active(self) -> bool:
+        """Whether a rollout is approaching or tracking."""
+        return self._track is not None
+
+    @property
+    def start_time(self) -> float:
+        """Start time of the current rollout [s]."""
+        return self._track.reference.t0 if self._track else float("nan")
+
+    @property
+    def end_time(self) -> float:
+        """End time of the current rollout [s]."""
+        return self._track.reference.t_end if self._track else float("nan")
+
+    def progress(self, t: float) -> float:
+        """Fraction of the current rollout executed at time ``t``, in [0, 1]."""
+        if self._track is None:
+            return 0.0
+        ref = self._track.reference
+        return float(np.clip((t - ref.t0) / max(ref.t_end - ref.t0, 1e-9), 0.0, 1.0))
+
+    @property
+    def done(self) -> bool:
+        """Whether every sample of the current rollout has been recorded."""
+        return self._track is not None and len(self._recorded) >= self._sample_times.size
+
+    # ----------------------------------------------------------------- plan
+    def start(
+        self,
+        positions: object,
+        dt: float,
+        start_time: float,
+        now: float,
+        q_now: object,
+        rotation: object | None = None,
+    ) -> None:
+        """Plan a rollout: IK, approach, reference, limit checks.
+
+        Parameters
+        ----------
+        positions : array_like, shape (N, 3)
+            Commanded end-effector positions [m], one every ``dt`` from ``start_time``.
+        dt : float
+            Sample period [s].
+        start_time, now : float
+            Common start time and current time [s] (sim time); ``start_time > now``.
+        q_now : array_like, shape (7,)
+            Measured joint positions [rad].
+        rotation : array_like, shape (3, 3), optional
+            Gripper rotation to hold (default: the current one).
+
+        Raises
+        ------
+        ValueError
+            Bad arguments, a start time not in the future, an unreachable point
+            (:class:`~symlearn_ros.robot.ik.IKError`), or a reference above a
+            joint velocity/acceleration limit
+            (:class:`~symlearn_ros.robot.computed_torque.TrajectoryLimitError`).
+            The executor keeps holding; nothing changes.
+        """
+        targets = finite_array(positions, "positions", shape=(None, 3), min_len=2)
+        step = positive_float(dt, "dt")
+        q0 = finite_array(q_now, "q_now", shape=(7,))
+        t_start = float(finite_array(start_time, "start_time", shape=()))
+        t_now = float(finite_array(now, "now", shape=()))
+        if t_start <= t_now + 2 * step:
+            raise ValueError(f"start_time {t_start:.3f} s is not far enough in the future (now {t_now:.3f} s)")
+        inside = self.model.workspace.contains(targets)
+        if not np.all(inside):
+            i = int(np.argmin(inside))
+            raise ValueError(f"point {i} {np.round(targets[i], 3).tolist()} m is outside the configured workspace")
+        rot = None if rotation is None else finite_array(rotation, "rotation", shape=(3, 3))
+        q_path = self.ik.solve(targets, q0, rot).q
+        approach_ref = JointReference(
+            min_jerk_path(q0, q_path[0], APPROACH_SAMPLES), (t_start - t_now) / (APPROACH_SAMPLES - 1), t_now
+        )
+        try:
+            approach = ComputedTorqueController(self.model, self.arm, approach_ref)
+        except ValueError as exc:
+            raise ValueError(f"approach to the first point is too fast for a start in {t_start - t_now:.2f} s: {exc}") from exc
+        track = ComputedTorqueController(self.model, self.arm, JointReference(q_path, step, t_start))
+        self._approach, self._track = approach, track
+        self._targets = targets
+        self._sample_times = t_start + step * np.arange(targets.shape[0])
+        self._recorded = []
+
+    def cancel(self) -> None:
+        """Abandon the current rollout and hold where the arm is."""
+        self._approach = self._track = None
+        self._hold_q = None
+
+    # -------------------------------------------------------------- control
+    def command(self, t: float, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """Torques (7,) [N·m] for the measured state ``q``, ``dq`` at time ``t`` [s]."""
+        if self._track is not None:
+            if t < self._track.reference.t0:
+                return self._approach.command(t, q, dq)  # type: ignore[union-attr]
+            tau = self._track.command(t, q, dq)
+            k = len(self._recorded)
+            if k < self._sample_times.size and t >= self._sample_times[k] - 1e-9:
+                self._recorded.append((np.asarray(q, dtype=float).copy(), self._track.last_acceleration))
+            return tau
+        if self._hold_q is None or np.max(np.abs(np.asarray(q) - self._hold_q)) > RELATCH_TOLERANCE:
+            self._hold(np.asarray(q, dtype=float))
+        return self._hold_ctrl.command(t, q, dq)  # type: ignore[union-attr]
+
+    def _hold(self, q: np.ndarray) -> None:
+        self._hold_q = q.copy()
+        self._hold_ctrl = ComputedTorqueController(self.model, self.arm, JointReference(np.stack([q, q]), 1.0), record=False)
+
+    def outcome(self) -> RolloutOutcome:
+        """The finished rollout's outcome; the arm then holds its final pose.
+
+        Raises
+        ------
+        RuntimeError
+            If no rollout has finished.
+        """
+        if not self.done:
+            raise RuntimeError("no finished rollout")
+        q = np.stack([r[0] for r in self._recorded])
+        acc = np.stack([r[1] for r in self._recorded])
+        executed, _ = self.model.fk_path(self.arm, q)
+        errors = np.linalg.norm(executed - self._targets, axis=1)
+        final = self._track.reference.evaluate(self._track.reference.t_end)[0]  # type: ignore[union-attr]
+        self._approach = self._track = None
+        self._hold(final)
+        return RolloutOutcome(executed, errors, q, acc)
