@@ -314,6 +314,30 @@ def estimate_composed(left: object, right: object) -> tuple[ComposedSymmetry, np
     return ComposedSymmetry(planes), _ml_covariance(np.array(per_demo))
 
 
+def estimate_surface(kind: str, left: object, right: object) -> tuple[Surface, np.ndarray]:
+    """Estimate a symmetry of the given kind from paired demonstrations.
+
+    Parameters
+    ----------
+    kind : {"plane", "sphere", "cylinder", "composed"}
+    left, right : array_like, shape (K, N_t, 3)
+
+    Returns
+    -------
+    surface : Surface
+    param_cov : numpy.ndarray, shape (P, P)
+        ML covariance of the parameters over the per-demonstration estimates.
+
+    Raises
+    ------
+    ValueError
+        For an unknown kind or bad demonstrations.
+    """
+    if kind not in ESTIMATORS:
+        raise ValueError(f"kind must be one of {sorted(ESTIMATORS)}, got {kind!r}")
+    return ESTIMATORS[kind](left, right)
+
+
 #: Estimators by surface kind.
 ESTIMATORS: dict[str, Callable[[object, object], tuple[Surface, np.ndarray]]] = {
     "plane": estimate_plane,

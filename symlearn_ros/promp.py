@@ -81,6 +81,7 @@ class ProMP:
         self.min_variance = positive_float(min_variance, "min_variance", allow_zero=True)
         self.obs_noise = positive_float(obs_noise, "obs_noise", allow_zero=True)
         self.centers = np.linspace(0.0, 1.0, self.n_basis)
+        self._basis_cache: dict[tuple[int, int], np.ndarray] = {}
         n = self.n_weights
         self.mean_w = np.zeros(n)
         self.cov_w = np.eye(n)
@@ -245,21 +246,25 @@ class ProMP:
 
         Parameters
         ----------
-        w : array_like, shape (D * M,) or (n, D * M)
+        w : array_like, shape (..., D * M)
+            One weight vector or any batch of them.
         n_steps : int
             Samples uniform in phase on [0, 1].
 
         Returns
         -------
-        numpy.ndarray, shape (n_steps, D) or (n, n_steps, D)
+        numpy.ndarray, shape (..., n_steps, D)
         """
         return self._map(w, n_steps, 0)
 
     def _map(self, w: object, n_steps: int, derivative: int) -> np.ndarray:
-        arr = finite_array(w, "w", ndim=(1, 2))
+        arr = finite_array(w, "w", ndim=tuple(range(1, 8)))
         if arr.shape[-1] != self.n_weights:
             raise ValueError(f"w must have {self.n_weights} weights in its last axis, got shape {arr.shape}")
-        phi = self.basis(self.phases(n_steps), derivative)
+        key = (n_steps, derivative)
+        phi = self._basis_cache.get(key)
+        if phi is None:
+            phi = self._basis_cache[key] = self.basis(self.phases(n_steps), derivative)
         blocks = arr.reshape(arr.shape[:-1] + (self.n_dims, self.n_basis))
         # (..., D, M) @ (M, T) -> (..., D, T) -> (..., T, D); matmul is ~10x faster than einsum here.
         return np.swapaxes(blocks @ phi.T, -1, -2)

@@ -1,0 +1,603 @@
+"""Episodic Relative Entropy Policy Search (REPS), eq. (9) of the paper.
+
+REPS looks for the search distribution ``pi(theta)`` that maximizes the
+expected reward while staying within ``KL(pi || pi_old) <= epsilon`` of the
+current Gaussian ``pi_old = N(mean, cov)``. With samples ``theta_i ~ pi_old``
+and rewards ``R_i`` the Lagrangian solution reweights the samples,
+``p_i ∝ exp(R_i / eta)``, where the temperature ``eta`` minimizes the dual
+
+``g(eta) = eta * epsilon + eta * log(1/N sum_i exp(R_i / eta))``.
+
+``g'(eta) = epsilon - KL(p || uniform)``, so the minimizer is the temperature
+at which the sample weights have exactly ``KL(p || uniform) = epsilon``. This
+module solves that scalar equation with a safeguarded Newton iteration on
+``log(1/eta)`` (bracketed, so it always converges; it raises instead of
+returning an unconverged value), on rewards shifted by their maximum and
+scaled by their range, with log-sum-exp weights.
+
+The new Gaussian is fitted to the reweighted samples. With fewer rollouts
+than parameters (10 rollouts for 30-68 parameters in the paper's study) the
+weighted maximum-likelihood covariance is singular and ``KL(new || old)`` is
+infinite, so the M-step here is a KL-regularised (MAP-like) weighted update
+with *separate* budgets for the mean and the covariance. The Gaussian KL
+splits exactly into a mean and a covariance term,
+``KL = 1/2 |L^-1 (mean_new - mean)|^2 + 1/2 [tr(C^-1 C_new) - d - ln det(C^-1 C_new)]``
+(``C = L L^T`` the old covariance), so with ``epsilon_cov = cov_share * epsilon``
+and ``epsilon_mean = epsilon - epsilon_cov``::
+
+    mean_new = mean + a * (mu_w - mean),         mu_w = sum_i p_i theta_i
+    cov_new  = (1 - c) cov + c S,                S = sum_i p_i (theta_i - mean)(theta_i - mean)^T
+
+``a`` is the largest step in [0, 1] with mean term ``<= epsilon_mean``
+(closed form) and ``c`` the largest in [0, 1] with covariance term
+``<= epsilon_cov`` (nested grid search on a closed form: in coordinates
+whitened by the old covariance ``S`` has at most ``N`` non-zero eigenvalues,
+found from an ``N x N`` eigenproblem). Hence ``KL(new || old) <= epsilon``
+after every update, and ``cov_new`` is positive definite because ``cov`` is
+and ``c < 1`` whenever ``S`` is singular. ``S`` is the weighted second moment
+about the *old* mean (the rank-mu update of CMA-ES): it is an unbiased
+estimate of ``cov`` when the rewards carry no information and it elongates
+the covariance along successful steps. The mixture weights are those of the
+"wmap" update (hanyas/reps, SimuRLacra): the old policy acts as a conjugate
+prior of strength ``(1 - a) / a`` for the mean and ``(1 - c) / c`` for the
+covariance.
+
+Why this M-step (``benchmarks/bench_table1.py --mstep``: plane_known and
+sphere_known of the Table I study, DL and SL, 10 seeds, 10 rollouts per
+update; median mean-policy reward of plane/DL after 50 / 100 / 500 updates):
+
+* this update, ``epsilon = 1``, ``cov_share = 0.05``, reuse 10: -4.2 / -1.4 / -0.27
+  (SL -2.1 / -0.62 / -0.11); without reuse -6.6 / -1.9 / -0.31;
+  ``epsilon = 0.5``: -9.0 / -2.2 / -0.32; ``epsilon = 2``: -3.7 / -1.3 / -0.34;
+  ``cov_share = 0.2`` (faster shrinking): -5.8 / -1.9 / -0.56;
+* the same, covariance centred on the weighted mean instead of the old
+  mean: slightly slower (-5.4 vs -3.9 after 50 updates in a scratch run);
+* one shared step for mean and covariance (the coupled mixture
+  ``(1 - a) pi_old + a p`` with the whole KL bounded, ``epsilon = 0.5``):
+  -35 / -17, and the covariance collapses until it is no longer positive
+  definite after about 420 updates (250 with ``epsilon = 1``): the rank-9
+  scatter makes every covariance step expensive, so ``a`` stays at 0.1-0.2
+  and the mean crawls, while the unexplored directions still shrink;
+* plain weighted ML with a 1e-6 variance floor: KL(new || old) up to 79
+  nats, -43 / -25 / -0.63;
+* mean only (fixed covariance): -4.4 / -2.2 / -1.4 (fast start, no
+  fine-tuning).
+
+Sample reuse (the towel study reuses the previous 12 rollouts): with
+``reuse = k`` the last ``k`` samples of the previous update enter the next
+weighting together with the new ones.
+
+The core (:func:`solve_temperature`, :func:`reps_step`, :class:`BatchREPS`)
+works on a leading batch of ``B`` independent runs; :class:`REPS` is the
+single-run interface on top of it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import solve_triangular
+
+from symlearn_ros.validation import covariance, finite_array, positive_float, positive_int
+
+#: Bracket of ``log(range(R) / eta)`` searched for the temperature. At the
+#: lower end the weights are uniform to ~1e-27 nats, at the upper end they are
+#: greedy (all weight on the best sample(s)).
+LOG_BETA_BOUNDS = (-30.0, 20.0)
+#: Absolute tolerance on ``KL(p || uniform) - epsilon`` of the dual solution.
+DUAL_TOLERANCE = 1e-9
+#: Share of ``epsilon`` given to the covariance term of the KL (the mean gets the rest).
+DEFAULT_COV_SHARE = 0.05
+#: Grid points and levels of the search for the covariance step ``c``
+#: (precision ``31 ** -4`` ≈ 1.1e-6 of the step; the result is always feasible).
+ALPHA_GRID = 32
+ALPHA_LEVELS = 4
+
+
+@dataclass(frozen=True)
+class BatchREPSUpdate:
+    """Result of one REPS update of ``B`` independent runs.
+
+    Attributes
+    ----------
+    mean : numpy.ndarray, shape (B, d)
+    cov : numpy.ndarray, shape (B, d, d)
+        The new search distributions.
+    kl : numpy.ndarray, shape (B,)
+        Achieved ``KL(new || old)`` [nats], ``<= epsilon``.
+    kl_mean, kl_cov : numpy.ndarray, shape (B,)
+        Its mean and covariance terms (``kl = kl_mean + kl_cov``).
+    eta : numpy.ndarray, shape (B,)
+        Temperature of the dual (reward units; ``inf`` when all rewards are equal).
+    sample_kl : numpy.ndarray, shape (B,)
+        ``KL(p || uniform)`` of the sample weights (``epsilon`` unless ``eta``
+        sits at its lower bound because ``epsilon`` exceeds the KL of the
+        greedy weights, e.g. ``epsilon >= log N``).
+    mean_step, cov_step : numpy.ndarray, shape (B,)
+        The steps ``a`` and ``c`` of the M-step (1 = plain weighted estimate).
+    n_eff : numpy.ndarray, shape (B,)
+        Effective sample size ``1 / sum p_i^2``.
+    """
+
+    mean: np.ndarray
+    cov: np.ndarray
+    kl: np.ndarray
+    kl_mean: np.ndarray
+    kl_cov: np.ndarray
+    eta: np.ndarray
+    sample_kl: np.ndarray
+    mean_step: np.ndarray
+    cov_step: np.ndarray
+    n_eff: np.ndarray
+
+    def run(self, b: int) -> "REPSUpdate":
+        """The result of run ``b`` as a single-run :class:`REPSUpdate`."""
+        scalars = {f: float(getattr(self, f)[b]) for f in ("kl", "kl_mean", "kl_cov", "eta", "sample_kl", "mean_step", "cov_step", "n_eff")}
+        return REPSUpdate(mean=self.mean[b], cov=self.cov[b], **scalars)
+
+
+@dataclass(frozen=True)
+class REPSUpdate:
+    """Result of one single-run REPS update (fields as :class:`BatchREPSUpdate`, floats).
+
+    Unpacks as ``mean, cov = reps.update(samples, rewards)``.
+    """
+
+    mean: np.ndarray
+    cov: np.ndarray
+    kl: float
+    kl_mean: float
+    kl_cov: float
+    eta: float
+    sample_kl: float
+    mean_step: float
+    cov_step: float
+    n_eff: float
+
+    def __iter__(self):
+        return iter((self.mean, self.cov))
+
+
+def check_epsilon(epsilon: object) -> float:
+    """Validate a KL bound: a finite float ``> 0``."""
+    eps = positive_float(epsilon, "epsilon")
+    if eps < 1e-12:
+        raise ValueError(f"epsilon must be >= 1e-12 nats, got {epsilon!r}")
+    return eps
+
+
+def check_cov_share(cov_share: object) -> float:
+    """Validate the covariance share of the KL bound: a float in (0, 1)."""
+    share = positive_float(cov_share, "cov_share")
+    if share >= 1.0:
+        raise ValueError(f"cov_share must be in (0, 1), got {cov_share!r}")
+    return share
+
+
+def _check_rewards(rewards: object, shape: tuple[int, ...]) -> np.ndarray:
+    try:
+        arr = np.asarray(rewards, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"rewards must be a numeric array, got {type(rewards).__name__}") from exc
+    if arr.shape != shape:
+        raise ValueError(f"rewards must have shape {shape} (one per sample), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        bad = np.flatnonzero(~np.isfinite(arr.reshape(-1)))
+        raise ValueError(f"rewards contain NaN or inf (flat indices {bad[:10].tolist()}); every rollout needs a finite reward")
+    return arr
+
+
+def _weights(scaled: np.ndarray, log_beta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Weights ``p ∝ exp(beta * scaled)`` (log-sum-exp), their KL to uniform and its log-beta derivative."""
+    beta = np.exp(log_beta)[:, None]
+    z = beta * scaled  # <= 0, max 0
+    logp = z - np.log(np.sum(np.exp(z), axis=1, keepdims=True))
+    p = np.exp(logp)
+    n = scaled.shape[1]
+    kl = np.log(n) + np.sum(p * logp, axis=1)
+    mean = np.sum(p * scaled, axis=1, keepdims=True)
+    var = np.sum(p * (scaled - mean) ** 2, axis=1)
+    # d KL / d beta = beta Var_p(scaled)  =>  d KL / d log beta = beta^2 Var_p(scaled)
+    return p, np.maximum(kl, 0.0), beta[:, 0] ** 2 * var
+
+
+def solve_temperature(rewards: object, epsilon: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Minimize the REPS dual for a batch of reward vectors.
+
+    Parameters
+    ----------
+    rewards : array_like, shape (B, N)
+        Rewards of ``N >= 2`` samples for each of ``B`` runs (any sign, finite).
+    epsilon : float
+        KL bound [nats].
+
+    Returns
+    -------
+    eta : numpy.ndarray, shape (B,)
+        Temperature in reward units (``inf`` for a run whose rewards are all equal).
+    weights : numpy.ndarray, shape (B, N)
+        Normalized sample weights ``p_i ∝ exp((R_i - max R) / eta)``.
+    sample_kl : numpy.ndarray, shape (B,)
+        ``KL(p || uniform)``: equal to ``epsilon`` (within ``DUAL_TOLERANCE``),
+        or smaller when ``eta`` sits at its lower bound (``epsilon`` at least
+        the KL of the greedy weights, e.g. ``epsilon >= log N``).
+
+    Raises
+    ------
+    ValueError
+        On NaN/inf rewards, fewer than 2 samples, or a bad ``epsilon``.
+    RuntimeError
+        If the safeguarded Newton iteration does not converge (never observed;
+        raised rather than returning an inaccurate temperature).
+    """
+    eps = check_epsilon(epsilon)
+    r = np.asarray(rewards, dtype=float)
+    if r.ndim != 2:
+        raise ValueError(f"rewards must have shape (B, N), got {r.shape}")
+    r = _check_rewards(r, r.shape)
+    if r.shape[1] < 2:
+        raise ValueError(f"REPS needs at least 2 samples per update, got {r.shape[1]}")
+    span = r.max(axis=1) - r.min(axis=1)
+    flat = span <= 1e-300
+    scaled = (r - r.max(axis=1, keepdims=True)) / np.where(flat, 1.0, span)[:, None]
+    lo = np.full(r.shape[0], LOG_BETA_BOUNDS[0])
+    hi = np.full(r.shape[0], LOG_BETA_BOUNDS[1])
+    _, kl_lo, _ = _weights(scaled, lo)
+    if np.any(kl_lo[~flat] > eps):
+        raise ValueError(f"epsilon={eps:g} is too small for this reward scale")
+    _, kl_hi, _ = _weights(scaled, hi)
+    at_bound = kl_hi <= eps + DUAL_TOLERANCE  # constraint inactive even for greedy weights
+    # Initial guess from the small-beta expansion KL ≈ beta^2 Var_uniform / 2.
+    var_u = np.var(scaled, axis=1)
+    x = np.clip(0.5 * np.log(2.0 * eps / np.maximum(var_u, 1e-300)), lo + 1e-3, hi - 1e-3)
+    done = flat | at_bound
+    for _ in range(200):
+        p, kl, dkl = _weights(scaled, x)
+        f = kl - eps
+        # Converged: KL within tolerance, or the bracket has collapsed to rounding.
+        done = done | (np.abs(f) <= DUAL_TOLERANCE) | (hi - lo <= 1e-13 * np.maximum(1.0, np.abs(x)))
+        if np.all(done):
+            break
+        lo = np.where(f < 0, x, lo)
+        hi = np.where(f > 0, x, hi)
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            newton = x - f / dkl
+        inside = (dkl > 0) & (newton > lo) & (newton < hi)
+        x = np.where(done, x, np.where(inside, newton, 0.5 * (lo + hi)))
+    else:
+        raise RuntimeError(f"REPS dual did not converge: |KL - epsilon| = {np.max(np.abs(f)[~done]):.3g}")
+    x = np.where(at_bound, LOG_BETA_BOUNDS[1], x)
+    p, kl, _ = _weights(scaled, x)
+    p = np.where(flat[:, None], 1.0 / r.shape[1], p)
+    kl = np.where(flat, 0.0, kl)
+    with np.errstate(divide="ignore"):
+        eta = np.where(flat, np.inf, span / np.exp(x))
+    return eta, p, kl
+
+
+def _cov_kl(step: np.ndarray, lam: np.ndarray, dim: int) -> np.ndarray:
+    """Covariance term of ``KL(N(., (1-c) C + c S) || N(., C))`` for steps ``c`` (B,).
+
+    ``lam`` (B, r) are the non-zero eigenvalues of ``L^-1 S L^-T`` (zero
+    columns allowed); the other ``dim - r`` are zero.
+    """
+    c = step[:, None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        logdet = np.sum(np.log((1.0 - c) + c * lam), axis=1) + (dim - lam.shape[1]) * np.log(1.0 - step)
+        kl = 0.5 * (step * (lam.sum(axis=1) - dim) - logdet)
+    return np.where(np.isnan(kl), np.inf, np.maximum(kl, 0.0))
+
+
+def _largest_cov_step(lam: np.ndarray, dim: int, bound: float) -> np.ndarray:
+    """Largest ``c`` in [0, 1] with covariance KL ``<= bound`` on the whole segment [0, c].
+
+    Nested grid search: every level evaluates the KL at ``ALPHA_GRID`` points
+    of the current bracket at once and keeps the interval between the last
+    feasible point (before the first infeasible one) and the next; the
+    returned value is always feasible.
+    """
+    n_runs = lam.shape[0]
+    lo, hi = np.zeros(n_runs), np.ones(n_runs)
+    frac = np.linspace(0.0, 1.0, ALPHA_GRID)
+    lam_rep = np.repeat(lam, ALPHA_GRID, axis=0)
+    for _ in range(ALPHA_LEVELS):
+        grid = lo[:, None] + (hi - lo)[:, None] * frac[None, :]  # (B, G); grid[:, 0] is feasible
+        bad = _cov_kl(grid.reshape(-1), lam_rep, dim).reshape(n_runs, ALPHA_GRID) > bound
+        first_bad = np.where(bad.any(axis=1), bad.argmax(axis=1), ALPHA_GRID)
+        lo_new = np.take_along_axis(grid, (first_bad - 1)[:, None], axis=1)[:, 0]
+        hi_new = np.take_along_axis(grid, np.minimum(first_bad, ALPHA_GRID - 1)[:, None], axis=1)[:, 0]
+        lo, hi = lo_new, np.where(first_bad < ALPHA_GRID, hi_new, lo_new)
+    return lo
+
+
+def reps_step(
+    mean: np.ndarray,
+    cov: np.ndarray,
+    chol: np.ndarray,
+    samples: np.ndarray,
+    rewards: np.ndarray,
+    epsilon: float,
+    cov_share: float = DEFAULT_COV_SHARE,
+) -> BatchREPSUpdate:
+    """One episodic REPS update of ``B`` independent runs (validated inputs).
+
+    Parameters
+    ----------
+    mean : numpy.ndarray, shape (B, d)
+    cov : numpy.ndarray, shape (B, d, d)
+        Current (old) search distributions, positive definite.
+    chol : numpy.ndarray, shape (B, d, d)
+        Lower Cholesky factors of ``cov``.
+    samples : numpy.ndarray, shape (B, N, d)
+        Evaluated parameter vectors (drawn from the current, or for reused
+        samples an earlier, distribution).
+    rewards : numpy.ndarray, shape (B, N)
+    epsilon : float
+        KL bound [nats] of the sample weights and of ``KL(new || old)``.
+    cov_share : float
+        Part of ``epsilon`` given to the covariance term, in (0, 1).
+
+    Returns
+    -------
+    BatchREPSUpdate
+    """
+    eta, p, sample_kl = solve_temperature(rewards, epsilon)
+    n, d = samples.shape[1:]
+    eps_cov = cov_share * epsilon
+    eps_mean = epsilon - eps_cov
+    centred = samples - mean[:, None, :]
+    delta = np.matmul(p[:, None, :], centred)[:, 0]  # mu_w - mean
+    weighted = centred * np.sqrt(p)[:, :, None]  # rows sqrt(p_i) (theta_i - mean)
+    # Whitened by the old covariance: Y = L^-1 weighted^T (B, d, N) and b = L^-1 delta (B, d).
+    rhs = np.concatenate([weighted.transpose(0, 2, 1), delta[:, :, None]], axis=2)
+    white = np.stack([solve_triangular(chol[i], rhs[i], lower=True, check_finite=False) for i in range(chol.shape[0])])
+    y, b = white[:, :, :n], white[:, :, n]
+    b2 = np.sum(b * b, axis=1)
+    with np.errstate(divide="ignore"):
+        mean_step = np.minimum(1.0, np.sqrt(2.0 * eps_mean / b2))
+    # Y^T Y (N x N) has the non-zero spectrum of the whitened second moment Y Y^T (d x d).
+    lam = np.linalg.eigvalsh(np.matmul(y.transpose(0, 2, 1), y))[:, ::-1][:, : min(n, d)]
+    lam = np.where(lam > 1e-12 * np.maximum(lam[:, :1], 1e-300), lam, 0.0)
+    cov_step = _largest_cov_step(lam, d, eps_cov)
+    kl_cov = _cov_kl(cov_step, lam, d)
+    kl_mean = 0.5 * mean_step**2 * b2
+    c = cov_step[:, None, None]
+    new_cov = (1.0 - c) * cov + c * np.matmul(weighted.transpose(0, 2, 1), weighted)
+    return BatchREPSUpdate(
+        mean=mean + mean_step[:, None] * delta,
+        cov=0.5 * (new_cov + new_cov.transpose(0, 2, 1)),
+        kl=kl_mean + kl_cov,
+        kl_mean=kl_mean,
+        kl_cov=kl_cov,
+        eta=eta,
+        sample_kl=sample_kl,
+        mean_step=mean_step,
+        cov_step=cov_step,
+        n_eff=1.0 / np.sum(p * p, axis=1),
+    )
+
+
+class BatchREPS:
+    """Episodic REPS for ``B`` independent runs of the same dimension.
+
+    Parameters
+    ----------
+    epsilon : float
+        KL bound per update [nats], ``> 0``.
+    mean : array_like, shape (B, d)
+    cov : array_like, shape (B, d, d)
+        Initial search distributions (positive definite).
+    reuse : int
+        Number of the most recent samples (and their rewards) of the previous
+        update that are reused in the next one (0: none).
+    cov_share : float
+        Part of ``epsilon`` given to the covariance, in (0, 1).
+
+    Attributes
+    ----------
+    mean, cov : numpy.ndarray
+        Current search distributions, shapes (B, d) and (B, d, d).
+    buffer_samples : numpy.ndarray, shape (B, k, d)
+    buffer_rewards : numpy.ndarray, shape (B, k)
+        Samples kept for reuse (``k <= reuse``).
+    """
+
+    def __init__(self, epsilon: float, mean: object, cov: object, *, reuse: int = 0, cov_share: float = DEFAULT_COV_SHARE) -> None:
+        self.epsilon = check_epsilon(epsilon)
+        self.reuse = positive_int(reuse, "reuse", minimum=0)
+        self.cov_share = check_cov_share(cov_share)
+        m = finite_array(mean, "mean", ndim=2)
+        if m.shape[1] < 1:
+            raise ValueError("mean must have at least one parameter")
+        c = finite_array(cov, "cov", shape=(m.shape[0], m.shape[1], m.shape[1]))
+        for i in range(c.shape[0]):
+            covariance(c[i], f"cov[{i}]")
+            if np.linalg.eigvalsh(0.5 * (c[i] + c[i].T))[0] <= 0:
+                raise ValueError(f"cov[{i}] must be positive definite")
+        self.mean = m.copy()
+        self.cov = 0.5 * (c + c.transpose(0, 2, 1))
+        self.buffer_samples = np.zeros((m.shape[0], 0, m.shape[1]))
+        self.buffer_rewards = np.zeros((m.shape[0], 0))
+        self._chol: np.ndarray | None = None
+
+    @property
+    def n_runs(self) -> int:
+        """Number of independent runs ``B``."""
+        return self.mean.shape[0]
+
+    @property
+    def dim(self) -> int:
+        """Dimension ``d`` of the searched parameter vector."""
+        return self.mean.shape[1]
+
+    def cholesky(self) -> np.ndarray:
+        """Lower Cholesky factors of the current covariances, shape (B, d, d) (cached)."""
+        if self._chol is None:
+            try:
+                self._chol = np.linalg.cholesky(self.cov)
+            except np.linalg.LinAlgError as exc:
+                raise ValueError("a search covariance is not positive definite") from exc
+        return self._chol
+
+    def update(self, samples: object, rewards: object) -> BatchREPSUpdate:
+        """Update every run from its new samples (and the reused ones).
+
+        Parameters
+        ----------
+        samples : array_like, shape (B, N, d)
+            ``N >= 1`` evaluated parameter vectors per run; with the reused
+            ones there must be at least 2.
+        rewards : array_like, shape (B, N)
+            Their rewards (finite).
+
+        Returns
+        -------
+        BatchREPSUpdate
+            The new distributions are also stored in ``mean`` and ``cov``.
+
+        Raises
+        ------
+        ValueError
+            Empty batch, wrong shapes, NaN/inf samples or rewards, or fewer
+            than 2 samples in total.
+        """
+        x = np.asarray(samples, dtype=float) if not isinstance(samples, np.ndarray) else samples
+        if x.ndim != 3 or x.shape[0] != self.n_runs or x.shape[2] != self.dim:
+            raise ValueError(f"samples must have shape ({self.n_runs}, N, {self.dim}), got {np.shape(samples)}")
+        if x.shape[1] == 0:
+            raise ValueError("samples is an empty batch: REPS needs evaluated rollouts")
+        x = finite_array(x, "samples")
+        r = _check_rewards(rewards, x.shape[:2])
+        all_x = np.concatenate([self.buffer_samples, x], axis=1)
+        all_r = np.concatenate([self.buffer_rewards, r], axis=1)
+        if all_x.shape[1] < 2:
+            raise ValueError("REPS needs at least 2 samples per update (new plus reused)")
+        result = reps_step(self.mean, self.cov, self.cholesky(), all_x, all_r, self.epsilon, self.cov_share)
+        self.mean, self.cov, self._chol = result.mean, result.cov, None
+        keep = min(self.reuse, x.shape[1])
+        self.buffer_samples = x[:, x.shape[1] - keep :].copy()
+        self.buffer_rewards = r[:, r.shape[1] - keep :].copy()
+        return result
+
+    def state_arrays(self, prefix: str) -> dict[str, np.ndarray]:
+        """The state as named arrays (for checkpoints), keys prefixed by ``prefix``."""
+        return {
+            f"{prefix}mean": self.mean,
+            f"{prefix}cov": self.cov,
+            f"{prefix}buffer_samples": self.buffer_samples,
+            f"{prefix}buffer_rewards": self.buffer_rewards,
+        }
+
+    @classmethod
+    def from_state_arrays(
+        cls, epsilon: float, reuse: int, cov_share: float, arrays: dict[str, np.ndarray], prefix: str
+    ) -> "BatchREPS":
+        """Rebuild the exact state written by :meth:`state_arrays`."""
+        try:
+            new = cls(epsilon, arrays[f"{prefix}mean"], arrays[f"{prefix}cov"], reuse=reuse, cov_share=cov_share)
+            new.cov = np.array(arrays[f"{prefix}cov"], dtype=float)  # bit-exact, not re-symmetrized
+            new._chol = None
+            bx = np.array(arrays[f"{prefix}buffer_samples"], dtype=float)
+            br = np.array(arrays[f"{prefix}buffer_rewards"], dtype=float)
+        except KeyError as exc:
+            raise ValueError(f"checkpoint lacks the REPS array {exc}") from exc
+        if bx.shape[0] != new.n_runs or bx.shape[2] != new.dim or br.shape != bx.shape[:2]:
+            raise ValueError("checkpoint REPS buffers have inconsistent shapes")
+        new.buffer_samples, new.buffer_rewards = bx, br
+        return new
+
+
+class REPS:
+    """Episodic REPS for one run (paper eq. 9), a thin layer over :class:`BatchREPS`.
+
+    Parameters
+    ----------
+    epsilon : float
+        KL bound per update [nats], ``> 0``.
+    mean : array_like, shape (d,), optional
+    cov : array_like, shape (d, d), optional
+        Initial search distribution; may instead be given to the first
+        :meth:`update`.
+    reuse : int
+        Number of samples of the previous update reused in the next one.
+    cov_share : float
+        Part of ``epsilon`` given to the covariance, in (0, 1).
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> reps = REPS(0.5, mean=np.zeros(2), cov=np.eye(2))
+    >>> theta = rng.multivariate_normal(reps.mean, reps.cov, size=10)
+    >>> mean, cov = reps.update(theta, -np.sum(theta**2, axis=1))
+    """
+
+    def __init__(
+        self,
+        epsilon: float,
+        *,
+        mean: object | None = None,
+        cov: object | None = None,
+        reuse: int = 0,
+        cov_share: float = DEFAULT_COV_SHARE,
+    ) -> None:
+        self.epsilon = check_epsilon(epsilon)
+        self.reuse = positive_int(reuse, "reuse", minimum=0)
+        self.cov_share = check_cov_share(cov_share)
+        self._batch: BatchREPS | None = None
+        if (mean is None) != (cov is None):
+            raise ValueError("give both mean and cov, or neither")
+        if mean is not None:
+            self._reset(mean, cov)
+
+    def _reset(self, mean: object, cov: object) -> None:
+        m = finite_array(mean, "mean", ndim=1)
+        c = finite_array(cov, "cov", shape=(m.size, m.size))
+        self._batch = BatchREPS(self.epsilon, m[None], c[None], reuse=self.reuse, cov_share=self.cov_share)
+
+    @property
+    def mean(self) -> np.ndarray:
+        """Current mean, shape (d,)."""
+        return self._state().mean[0]
+
+    @property
+    def cov(self) -> np.ndarray:
+        """Current covariance, shape (d, d)."""
+        return self._state().cov[0]
+
+    def _state(self) -> BatchREPS:
+        if self._batch is None:
+            raise ValueError("REPS has no search distribution yet: pass mean and cov")
+        return self._batch
+
+    def update(self, samples: object, rewards: object, mean: object | None = None, cov: object | None = None) -> REPSUpdate:
+        """One REPS update.
+
+        Parameters
+        ----------
+        samples : array_like, shape (N, d)
+            Evaluated parameter vectors.
+        rewards : array_like, shape (N,)
+            Their (finite) rewards; higher is better.
+        mean, cov : array_like, optional
+            The distribution the samples came from; if given it replaces the
+            current one (and clears the reuse buffer).
+
+        Returns
+        -------
+        REPSUpdate
+            New ``mean`` (d,), ``cov`` (d, d), achieved ``kl <= epsilon``,
+            ``eta`` and diagnostics; unpacks as ``(mean, cov)``.
+        """
+        if (mean is None) != (cov is None):
+            raise ValueError("give both mean and cov, or neither")
+        if mean is not None:
+            self._reset(mean, cov)
+        state = self._state()
+        x = finite_array(samples, "samples", ndim=2)
+        if x.shape[0] == 0:
+            raise ValueError("samples is an empty batch: REPS needs evaluated rollouts")
+        r = np.asarray(rewards, dtype=float) if not np.isscalar(rewards) else np.array([rewards], dtype=float)
+        if r.shape != (x.shape[0],):
+            raise ValueError(f"rewards must have shape ({x.shape[0]},) (one per sample), got {r.shape}")
+        return state.update(x[None], r[None]).run(0)

@@ -1,0 +1,222 @@
+"""DL, SL and RSL (Section IV-B): parameters, rollouts, learning, checkpoints and input checks."""
+
+import numpy as np
+import pytest
+
+from symlearn_ros.experiments.path_tasks import make_path_task, project_onto
+from symlearn_ros.gaussian import kl_gaussian
+from symlearn_ros.learning import DL, RSL, SL, Proposal, Strategy, make_strategy
+from symlearn_ros.promp import ProMP
+from symlearn_ros.surfaces import ComposedSymmetry, Cylinder, Plane, Sphere, surface_from_params
+
+
+def _promps(n_basis: int = 10, seed: int = 0) -> tuple[ProMP, ProMP]:
+    task = make_path_task("path_plane", n_steps=40)
+    left, right = task.demos(5, np.random.default_rng(seed))
+    return ProMP(n_basis, 0.02, min_variance=4e-4).fit(left), ProMP(n_basis, 0.02, min_variance=4e-4).fit(right)
+
+
+PLANE = Plane([0.0, 1.0, 0.05], -0.01)
+COMPOSED = ComposedSymmetry([Plane([0.0, 1.0, 0.0], 0.0), Plane([1.0, 0.0, 0.2], -0.7)])
+
+
+def _strategies(**kw):
+    left, right = _promps()
+    cov4 = 1e-4 * np.eye(4)
+    return {
+        "DL": DL(left, right, **kw),
+        "SL": SL(left, PLANE, **kw),
+        "RSL": RSL(left, PLANE, cov4, **kw),
+        "SL-composed": SL(left, COMPOSED, **kw),
+        "RSL-composed": RSL(left, COMPOSED, 1e-4 * np.eye(8), **kw),
+    }
+
+
+def test_sl_halves_the_parameter_count_and_rsl_adds_the_surface():
+    s = _strategies()
+    assert s["DL"].n_params == 60
+    assert s["SL"].n_params == s["DL"].n_params // 2 == 30
+    assert s["RSL"].n_params == 30 + 4
+    assert s["RSL-composed"].n_params == 30 + 8
+    sphere = RSL(_promps()[0], Sphere([0.6, -0.6, 0.0], 0.6), 1e-4 * np.eye(4))
+    cylinder = RSL(_promps()[0], Cylinder([0.6, -0.6, 0.0], [0, 0, 1], 0.6), 1e-4 * np.eye(7))
+    assert (sphere.n_params, cylinder.n_params) == (34, 37)
+
+
+def test_rollouts_are_the_promp_trajectories_and_their_mirror_images():
+    rng = np.random.default_rng(1)
+    left_promp, _ = _promps()
+    for name, strategy in _strategies(n_steps=40).items():
+        prop = strategy.propose(6, rng)
+        assert prop.left.shape == prop.right.shape == (6, 40, 3)
+        assert prop.params.shape == (6, strategy.n_params)
+        n = left_promp.n_weights
+        np.testing.assert_allclose(prop.left, left_promp.trajectory(prop.params[:, :n], 40), atol=1e-12)
+        if name == "DL":
+            np.testing.assert_allclose(prop.right, left_promp.trajectory(prop.params[:, n:], 40), atol=1e-12)
+            assert prop.surfaces is None
+        elif name.startswith("SL"):
+            np.testing.assert_allclose(prop.right, strategy.surface.reflect(prop.left), atol=1e-12)
+        else:  # every rollout mirrored through its own sampled surface
+            kind = strategy.surface0.kind
+            assert not np.allclose(prop.surfaces[0], prop.surfaces[1])
+            for r in range(6):
+                mirror = surface_from_params(kind, prop.params[r, n:]).reflect(prop.left[r])
+                np.testing.assert_allclose(prop.right[r], mirror, atol=1e-12)
+
+
+def test_sl_mean_policy_is_the_mean_trajectory_and_its_reflection():
+    left, right = _promps()
+    sl = SL(left, COMPOSED, n_steps=40)
+    lt, rt = sl.mean_trajectories()
+    np.testing.assert_allclose(lt, left.mean_trajectory(40), atol=1e-12)
+    np.testing.assert_allclose(rt, COMPOSED.reflect(left.mean_trajectory(40)), atol=1e-12)
+    dl = DL(left, right, n_steps=40)
+    np.testing.assert_allclose(dl.mean_trajectories()[1], right.mean_trajectory(40), atol=1e-12)
+
+
+def test_every_update_respects_the_kl_bound_per_reps():
+    rng = np.random.default_rng(2)
+    task = make_path_task("path_plane", n_steps=40)
+    for strategy in _strategies(n_steps=40, epsilon=0.3).values():
+        for _ in range(3):
+            before = [(r.mean[0].copy(), r.cov[0].copy()) for r in strategy._reps]
+            prop = strategy.propose(8, rng)
+            info = strategy.update(prop, task.reward(prop.left, prop.right))
+            assert info.kl <= 0.3 * (1 + 1e-9)
+            for (m0, c0), reps, kl in zip(before, strategy._reps, info.kl_blocks):
+                assert kl_gaussian(reps.mean[0], reps.cov[0], m0, c0) == pytest.approx(kl, rel=1e-6, abs=1e-9)
+            assert np.isfinite(info.eta)
+        assert strategy.n_updates == 3
+
+
+def test_rsl_surface_moves_toward_the_true_plane():
+    """Small unknown-plane problem: the reference lies on a plane shifted 4 cm and tilted 5°."""
+    task = make_path_task("path_plane", n_steps=30)
+    left, right = task.demos(5, np.random.default_rng(3))
+    promp = ProMP(10, 0.02, min_variance=4e-4).fit(left)
+    rho0 = task.surface
+    tilt = np.deg2rad(5.0)
+    n = rho0.normal
+    axis = np.cross(n, [0.0, 0.0, 1.0])
+    axis /= np.linalg.norm(axis)
+    n_true = n * np.cos(tilt) + np.cross(axis, n) * np.sin(tilt)
+    true = Plane(n_true, -(n_true @ (task.anchor + 0.04 * n)))
+    unknown = task.with_surface(true)
+    runs = 4
+    rsl = RSL(promp, rho0, 1e-4 * np.eye(4), n_steps=30, n_runs=runs)
+    rngs = [np.random.default_rng(10 + i) for i in range(runs)]
+
+    def surface_error(s: Plane) -> float:  # rms distance of the true reference from the learned plane
+        return float(np.sqrt(np.mean(np.sum((project_onto(s, unknown.reference) - unknown.reference) ** 2, axis=1))))
+
+    start = np.mean([surface_error(rsl.surface(i)) for i in range(runs)])
+    for _ in range(80):
+        prop = rsl.propose_batch(10, rngs)
+        rsl.update_batch(prop, unknown.reward(prop.left, prop.right))
+    end = np.mean([surface_error(rsl.surface(i)) for i in range(runs)])
+    assert start > 0.03
+    assert end < 0.3 * start
+
+
+@pytest.mark.parametrize("name", ["DL", "SL", "RSL", "RSL-composed"])
+def test_checkpoint_restore_continues_bit_for_bit(name, tmp_path):
+    task = make_path_task("path_plane", n_steps=40)
+    strategy = _strategies(n_steps=40, reuse=4)[name]
+    rng = np.random.default_rng(4)
+    for _ in range(3):
+        prop = strategy.propose(6, rng)
+        strategy.update(prop, task.reward(prop.left, prop.right))
+    path = strategy.save(tmp_path / "ckpt", rng=rng)
+    assert path.suffix == ".npz"
+    restored = Strategy.load(path)
+    restored_rng = Strategy.load_rng(path)
+    assert type(restored) is type(strategy) and restored.n_updates == 3
+    for _ in range(3):
+        a, b = strategy.propose(6, rng), restored.propose(6, restored_rng)
+        np.testing.assert_array_equal(a.params, b.params)
+        np.testing.assert_array_equal(a.right, b.right)
+        ia = strategy.update(a, task.reward(a.left, a.right))
+        ib = restored.update(b, task.reward(b.left, b.right))
+        assert ia.kl == ib.kl and ia.eta == ib.eta
+    for ra, rb in zip(strategy._reps, restored._reps):
+        np.testing.assert_array_equal(ra.mean, rb.mean)
+        np.testing.assert_array_equal(ra.cov, rb.cov)
+        np.testing.assert_array_equal(ra.buffer_samples, rb.buffer_samples)
+
+
+def test_checkpoint_without_rng_and_wrong_files(tmp_path):
+    sl = _strategies()["SL"]
+    path = sl.save(tmp_path / "sl.npz")
+    assert Strategy.load_rng(path) is None
+    assert isinstance(SL.load(path), SL)
+    with pytest.raises(ValueError, match="holds a SL"):
+        DL.load(path)
+    np.savez(tmp_path / "other.npz", x=np.zeros(3))
+    with pytest.raises(ValueError, match="not a symlearn_ros.Strategy"):
+        Strategy.load(tmp_path / "other.npz")
+    (tmp_path / "junk.npz").write_text("not a zip")
+    with pytest.raises(ValueError, match="cannot read"):
+        Strategy.load(tmp_path / "junk.npz")
+
+
+def test_batched_runs_equal_single_runs():
+    left, right = _promps()
+    task = make_path_task("path_plane", n_steps=40)
+    batch = DL(left, right, n_steps=40, n_runs=2)
+    single = DL(left, right, n_steps=40)
+    rngs = [np.random.default_rng(5), np.random.default_rng(6)]
+    rng = np.random.default_rng(5)
+    for _ in range(4):
+        pb, ps = batch.propose_batch(7, rngs), single.propose(7, rng)
+        np.testing.assert_allclose(pb.params[0], ps.params, rtol=1e-12, atol=1e-14)
+        batch.update_batch(pb, task.reward(pb.left, pb.right))
+        single.update(ps, task.reward(ps.left, ps.right))
+    np.testing.assert_allclose(batch.mean_params()[0], single.mean_params()[0], rtol=1e-10, atol=1e-12)
+
+
+def test_policy_promps_of_sl_are_the_left_promp_and_its_exact_mirror():
+    left, _ = _promps()
+    sl = SL(left, PLANE, n_steps=40)
+    p1, p2 = sl.policy_promps()
+    np.testing.assert_allclose(p1.mean_w, left.mean_w)
+    np.testing.assert_allclose(p2.mean_trajectory(40), PLANE.reflect(left.mean_trajectory(40)), atol=1e-9)
+
+
+def test_bad_inputs_raise_clear_errors():
+    left, right = _promps()
+    task = make_path_task("path_plane", n_steps=40)
+    sl = SL(left, PLANE, n_steps=40)
+    rng = np.random.default_rng(7)
+    prop = sl.propose(5, rng)
+    rewards = task.reward(prop.left, prop.right)
+    bad = rewards.copy()
+    bad[1] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        sl.update(prop, bad)
+    with pytest.raises(ValueError, match="one per rollout"):
+        sl.update(prop, rewards[:3])
+    with pytest.raises(ValueError, match="Proposal"):
+        sl.update("rollouts", rewards)
+    assert sl.n_updates == 0  # nothing changed
+    sl.update(prop, rewards)
+    with pytest.raises(ValueError, match="made at update 0"):
+        sl.update(prop, rewards)  # stale proposal
+    with pytest.raises(ValueError, match="epsilon"):
+        SL(left, PLANE, epsilon=0.0)
+    with pytest.raises(ValueError, match="n_rollouts"):
+        sl.propose(0, rng)
+    with pytest.raises(ValueError, match="Generator"):
+        sl.propose(5, 42)
+    with pytest.raises(ValueError, match="positive definite"):
+        DL(left.with_distribution(left.mean_w, np.zeros((30, 30))), right)
+    with pytest.raises(ValueError, match="needs a surface"):
+        make_strategy("SL", left)
+    with pytest.raises(ValueError, match="must be one of"):
+        make_strategy("XL", left)
+    batch = SL(left, PLANE, n_runs=2)
+    with pytest.raises(ValueError, match="_batch"):
+        batch.propose(5, rng)
+    with pytest.raises(ValueError, match="2 generators"):
+        batch.propose_batch(5, [rng])
+    assert isinstance(prop, Proposal)

@@ -1,0 +1,156 @@
+"""Episodic REPS (eq. 9): the dual, the KL bound, convergence, reuse and input checks."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from symlearn_ros.gaussian import kl_gaussian
+from symlearn_ros.reps import REPS, BatchREPS, reps_step, solve_temperature
+
+
+def _random_problem(rng: np.random.Generator, d: int, n: int):
+    a = rng.normal(size=(d, d))
+    cov = a @ a.T / d + 10 ** rng.uniform(-4, 0) * np.eye(d)
+    mean = rng.normal(size=d)
+    # Samples from the distribution, shifted so the reweighted mean moves.
+    samples = rng.multivariate_normal(mean, cov, size=n) + rng.uniform(0, 2) * rng.normal(size=d)
+    rewards = -np.sum((samples - rng.normal(size=d)) ** 2, axis=1) * 10 ** rng.uniform(-3, 3)
+    return mean, cov, samples, rewards
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    d=st.integers(1, 64),
+    n=st.integers(2, 25),
+    log_eps=st.floats(-3.0, 1.0),
+)
+def test_update_respects_the_kl_bound_and_reports_the_exact_kl(seed, d, n, log_eps):
+    rng = np.random.default_rng(seed)
+    mean, cov, samples, rewards = _random_problem(rng, d, n)
+    eps = 10.0**log_eps
+    res = REPS(eps, mean=mean, cov=cov).update(samples, rewards)
+    kl = kl_gaussian(res.mean, res.cov, mean, cov)
+    assert kl <= eps * (1 + 1e-9) + 1e-12
+    assert res.kl == pytest.approx(kl, rel=1e-6, abs=1e-9)
+    assert res.kl == pytest.approx(res.kl_mean + res.kl_cov, rel=1e-12, abs=1e-15)
+    assert np.linalg.eigvalsh(res.cov)[0] > 0
+
+
+def test_temperature_minimizes_the_dual_and_matches_the_sample_kl():
+    rng = np.random.default_rng(3)
+    rewards = rng.normal(size=(4, 12)) * [[1.0], [100.0], [1e-4], [3.0]] - 50.0
+    for eps in (0.05, 0.5, 1.5):
+        eta, p, sample_kl = solve_temperature(rewards, eps)
+        np.testing.assert_allclose(sample_kl, eps, atol=1e-8)
+        np.testing.assert_allclose(p.sum(axis=1), 1.0)
+        for b in range(rewards.shape[0]):
+            shifted = rewards[b] - rewards[b].max()
+
+            def dual(e: float, s=shifted) -> float:
+                return e * eps + e * np.log(np.mean(np.exp(s / e)))
+
+            best = dual(eta[b])
+            for factor in (0.99, 1.01, 0.9, 1.1):
+                assert best <= dual(eta[b] * factor) + 1e-12 * abs(best)
+            expected = np.exp(shifted / eta[b])
+            np.testing.assert_allclose(p[b], expected / expected.sum(), rtol=1e-10)
+
+
+def test_temperature_scales_with_rewards_and_ignores_their_offset():
+    rng = np.random.default_rng(4)
+    rewards = rng.normal(size=(1, 10))
+    eta, p, _ = solve_temperature(rewards, 0.7)
+    eta2, p2, _ = solve_temperature(1e3 * rewards - 1e6, 0.7)
+    np.testing.assert_allclose(eta2, 1e3 * eta, rtol=1e-8)
+    np.testing.assert_allclose(p2, p, rtol=1e-6, atol=1e-12)
+
+
+def test_greedy_and_flat_reward_edge_cases():
+    rewards = np.array([[0.0, -1.0, -2.0, -3.0], [5.0, 5.0, 5.0, 5.0]])
+    eta, p, sample_kl = solve_temperature(rewards, 10.0)  # epsilon > log N: constraint inactive
+    assert p[0, 0] == pytest.approx(1.0)
+    assert sample_kl[0] == pytest.approx(np.log(4))
+    assert eta[1] == np.inf
+    np.testing.assert_allclose(p[1], 0.25)
+    assert sample_kl[1] == 0.0
+
+
+def test_converges_on_a_quadratic():
+    rng = np.random.default_rng(5)
+    d, optimum = 5, np.array([1.0, -2.0, 0.5, 3.0, -1.0])
+    reps = REPS(1.0, mean=np.zeros(d), cov=4.0 * np.eye(d), reuse=10)
+    for _ in range(300):
+        theta = rng.multivariate_normal(reps.mean, reps.cov, size=10)
+        reps.update(theta, -np.sum((theta - optimum) ** 2, axis=1))
+    assert np.linalg.norm(reps.mean - optimum) < 0.05
+    assert np.trace(reps.cov) < 0.01
+
+
+def test_reuse_buffers_the_last_samples_and_uses_them_in_the_next_update():
+    rng = np.random.default_rng(6)
+    d = 4
+    mean, cov = np.zeros(d), np.eye(d)
+    reps = BatchREPS(0.5, mean[None], cov[None], reuse=3)
+    x1, r1 = rng.normal(size=(1, 8, d)), rng.normal(size=(1, 8))
+    reps.update(x1, r1)
+    np.testing.assert_array_equal(reps.buffer_samples, x1[:, -3:])
+    np.testing.assert_array_equal(reps.buffer_rewards, r1[:, -3:])
+    x2, r2 = rng.normal(size=(1, 5, d)), rng.normal(size=(1, 5))
+    old_mean, old_cov = reps.mean.copy(), reps.cov.copy()
+    res = reps.update(x2, r2)
+    manual = reps_step(
+        old_mean, old_cov, np.linalg.cholesky(old_cov), np.concatenate([x1[:, -3:], x2], 1), np.concatenate([r1[:, -3:], r2], 1), 0.5
+    )
+    np.testing.assert_allclose(res.mean, manual.mean, rtol=1e-12)
+    np.testing.assert_allclose(res.cov, manual.cov, rtol=1e-12)
+
+
+def test_batch_equals_independent_single_runs():
+    rng = np.random.default_rng(7)
+    d, n, b = 6, 10, 3
+    problems = [_random_problem(rng, d, n) for _ in range(b)]
+    batch = BatchREPS(0.3, np.stack([p[0] for p in problems]), np.stack([p[1] for p in problems]))
+    res = batch.update(np.stack([p[2] for p in problems]), np.stack([p[3] for p in problems]))
+    for i, (mean, cov, x, r) in enumerate(problems):
+        single = REPS(0.3, mean=mean, cov=cov).update(x, r)
+        np.testing.assert_allclose(res.mean[i], single.mean, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(res.cov[i], single.cov, rtol=1e-10, atol=1e-12)
+
+
+def test_update_unpacks_as_mean_and_cov():
+    rng = np.random.default_rng(8)
+    mean, cov, x, r = _random_problem(rng, 3, 10)
+    new_mean, new_cov = REPS(0.5).update(x, r, mean, cov)
+    assert new_mean.shape == (3,) and new_cov.shape == (3, 3)
+
+
+@pytest.mark.parametrize("eps", [0.0, -1.0, float("nan"), float("inf"), "a"])
+def test_bad_epsilon_raises(eps):
+    with pytest.raises(ValueError, match="epsilon"):
+        REPS(eps)
+
+
+def test_bad_inputs_raise_clear_errors():
+    rng = np.random.default_rng(9)
+    mean, cov, x, r = _random_problem(rng, 3, 6)
+    reps = REPS(0.5, mean=mean, cov=cov)
+    bad = r.copy()
+    bad[2] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        reps.update(x, bad)
+    with pytest.raises(ValueError, match="one per sample"):
+        reps.update(x, r[:-1])
+    with pytest.raises(ValueError, match="empty batch"):
+        reps.update(np.zeros((0, 3)), np.zeros(0))
+    with pytest.raises(ValueError, match="at least 2 samples"):
+        reps.update(x[:1], r[:1])
+    with pytest.raises(ValueError, match="no search distribution"):
+        REPS(0.5).update(x, r)
+    with pytest.raises(ValueError, match="positive definite"):
+        REPS(0.5, mean=np.zeros(2), cov=np.diag([1.0, 0.0]))
+    with pytest.raises(ValueError, match="cov_share"):
+        REPS(0.5, cov_share=1.0)
+    # A failed update leaves the distribution untouched.
+    np.testing.assert_array_equal(reps.mean, mean)

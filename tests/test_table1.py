@@ -1,0 +1,193 @@
+"""Path tasks and the Table I study: demonstrations, rewards, surfaces, determinism and outputs."""
+
+import argparse
+import json
+
+import numpy as np
+import pytest
+
+from symlearn_ros.experiments import table1
+from symlearn_ros.experiments.path_tasks import (
+    TASK_NAMES,
+    WORKSPACE,
+    make_path_task,
+    midpoint_reward,
+    move_surface,
+    perturb_surface,
+    project_onto,
+)
+from symlearn_ros.estimation import estimate_surface
+from symlearn_ros.surfaces import ComposedSymmetry, Cylinder, Plane, Sphere
+
+
+def test_paper_tables_ship_table_one_as_printed():
+    paper = table1.load_paper_tables()
+    assert set(paper["table1"]) == {f"{g}_{k}" for g in ("plane", "sphere", "cylinder") for k in ("known", "unknown")}
+    for key, methods in paper["table1"].items():
+        assert set(methods) == {"DL", "SL" if key.endswith("_known") else "RSL"}
+        for entry in methods.values():
+            assert entry["at"] == list(table1.AT) and len(entry["mean"]) == len(entry["std"]) == 6
+    assert paper["table1"]["plane_known"]["DL"]["mean"][0] == -104.8
+    assert paper["table1"]["cylinder_unknown"]["RSL"]["mean"][5] == -0.1868
+    assert paper["table2"]["towel_fold"]["RSL"]["std"][5] == 0.05
+
+
+@pytest.mark.parametrize("name", TASK_NAMES)
+def test_demos_are_in_the_workspace_and_only_roughly_symmetric(name):
+    task = make_path_task(name)
+    left, right = task.demos(5, np.random.default_rng(0))
+    assert left.shape == right.shape == (5, 100, 3)
+    both = np.concatenate([left, right]).reshape(-1, 3)
+    assert np.all(both >= WORKSPACE[:, 0]) and np.all(both <= WORKSPACE[:, 1])
+    assert np.all(left[..., 1] > 0) and np.all(right[..., 1] < 0)
+    asym = np.sqrt(np.mean(np.sum((right - task.surface.reflect(left)) ** 2, axis=-1), axis=1))
+    assert np.all(asym > 0.005) and np.all(asym < 0.05)
+    again = task.demos(5, np.random.default_rng(0))
+    np.testing.assert_array_equal(again[0], left)
+
+
+@pytest.mark.parametrize("name", TASK_NAMES)
+def test_reward_is_zero_on_target_and_eq_10_off_target(name):
+    task = make_path_task(name)
+    if task.reference_right is None:
+        left, right = task.reference + [0.0, 0.2, 0.0], task.reference - [0.0, 0.2, 0.0]
+        offset = np.array([0.01, -0.02, 0.03])
+        expected = -100.0 * task.n_steps * np.sum((offset / 2) ** 2)  # only the left hand moved
+    else:
+        left, right = task.reference, task.reference_right
+        offset = np.array([0.01, -0.02, 0.03])
+        expected = -0.5 * 100.0 * task.n_steps * np.sum(offset**2)
+    assert task.reward(left, right) == pytest.approx(0.0, abs=1e-20)
+    batch = np.stack([left, left + offset])
+    rewards = task.reward(batch, np.stack([right, right]))
+    assert rewards.shape == (2,)
+    assert rewards[1] == pytest.approx(expected, rel=1e-12)
+    with pytest.raises(ValueError, match="same shape"):
+        midpoint_reward(left, right[:-1], task.reference)
+    with pytest.raises(ValueError, match="NaN"):
+        task.reward(left + np.nan, right)
+
+
+@pytest.mark.parametrize("name", TASK_NAMES)
+def test_reference_lies_on_the_true_surface(name):
+    task = make_path_task(name)
+    moved = task.with_surface(perturb_surface(task.surface, task.anchor, np.random.default_rng(1)))
+    for t in (task, moved):
+        if t.reference_right is None:
+            np.testing.assert_allclose(project_onto(t.surface, t.reference), t.reference, atol=1e-12)
+        else:
+            np.testing.assert_allclose(t.surface.reflect(t.reference), t.reference_right, atol=1e-12)
+    assert not np.allclose(moved.targets[-1], task.targets[-1])
+    with pytest.raises(ValueError, match="needs a"):
+        task.with_surface(Sphere([0, 0, 0], 1.0) if task.surface_kind != "sphere" else Plane([0, 1, 0], 0))
+
+
+@pytest.mark.parametrize(
+    "surface",
+    [
+        Plane([0.1, 1.0, 0.2], 0.05),
+        Sphere([0.6, -0.6, 0.0], 0.6),
+        Cylinder([0.6, -0.6, 0.0], [0.1, 0.0, 1.0], 0.6),
+        ComposedSymmetry([Plane([0, 1, 0], 0.0), Plane([1, 0, 0.3], -0.7)]),
+    ],
+)
+def test_moving_a_surface_is_a_rigid_change_of_frame(surface):
+    rng = np.random.default_rng(2)
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    rot = np.eye(3) + np.sin(0.2) * k + (1 - np.cos(0.2)) * k @ k
+    anchor, shift = np.array([0.7, 0.0, 0.05]), np.array([0.02, -0.03, 0.01])
+    moved = move_surface(surface, rot, shift, anchor)
+    x = np.array([0.7, 0.25, 0.1]) + 0.05 * rng.normal(size=(20, 3))
+
+    def motion(p: np.ndarray) -> np.ndarray:
+        return (p - anchor) @ rot.T + anchor + shift
+
+    np.testing.assert_allclose(moved.reflect(motion(x)), motion(surface.reflect(x)), atol=1e-12)
+
+
+def test_composed_estimate_maps_the_left_demos_onto_the_right_ones():
+    task = make_path_task("valve")
+    left, right = task.demos(5, np.random.default_rng(3))
+    surface, cov = estimate_surface("composed", left, right)
+    assert isinstance(surface, ComposedSymmetry) and cov.shape == (8, 8)
+    err = np.sqrt(np.mean(np.sum((surface.reflect(left.mean(0)) - right.mean(0)) ** 2, axis=1)))
+    assert err < 0.02
+    with pytest.raises(ValueError, match="kind must be"):
+        estimate_surface("torus", left, right)
+
+
+SMALL = table1.Config(scenarios=("plane_known", "valve_unknown"), seeds=2, updates=12, rollouts=4)
+
+
+def test_scenarios_share_demos_and_true_surfaces_across_methods():
+    known = table1.build_scenario(SMALL, "plane_known")
+    assert all(t.surface == known.surface for t in known.tasks)
+    unknown = table1.build_scenario(SMALL, "valve_unknown")
+    again = table1.build_scenario(SMALL, "valve_unknown")
+    assert unknown.tasks[0].surface != unknown.tasks[1].surface
+    assert [t.surface for t in unknown.tasks] == [t.surface for t in again.tasks]
+    np.testing.assert_array_equal(unknown.left_demos, again.left_demos)
+
+
+def test_study_is_deterministic_and_independent_of_the_worker_count():
+    one = table1.run_study(SMALL, workers=1, progress=False)
+    two = table1.run_study(SMALL, workers=2, progress=False)
+    assert [(r.key, r.method) for r in one] == SMALL.jobs()
+    for a, b in zip(one, two):
+        np.testing.assert_array_equal(a.policy, b.policy)
+        np.testing.assert_array_equal(a.rollout, b.rollout)
+    plane_dl = one[0]
+    assert plane_dl.policy.shape == (13, 2)
+    assert plane_dl.policy[0, 0] == plane_dl.policy[0, 1]  # START: same demos, same mean policy
+    assert np.all(plane_dl.policy < 0)
+
+
+def test_cli_writes_the_table_json_and_plots(tmp_path):
+    code = table1.main(
+        ["--out", str(tmp_path), "--scenarios", "plane_known", "--seeds", "2", "--updates", "12", "--rollouts", "4", "--workers", "1", "--quiet"]
+    )
+    assert code == 0
+    for name in ("table1.json", "table1.md", "rewards_plane_known.png", "trajectories_plane_known.png", "rewards_all.png"):
+        assert (tmp_path / name).stat().st_size > 0
+    doc = json.loads((tmp_path / "table1.json").read_text())
+    assert doc["protocol"] == {"n_basis": 10, "width": 0.02, "updates": 12, "rollouts": 4, "seeds": 2}
+    entry = doc["scenarios"]["plane_known"]["SL"]
+    assert entry["at"] == [0, 10]
+    assert len(entry["mean"]) == len(entry["std"]) == 2
+    assert len(entry["curve_mean"]) == len(entry["curve_std"]) == 13
+    assert set(doc["scenarios"]["plane_known"]) == {"DL", "SL"}
+    assert doc["paper"]["plane_known"]["SL"]["mean"][0] == -102.0
+    assert "| plane_known | SL | paper |" in (tmp_path / "table1.md").read_text()
+    assert table1.main(["--out", str(tmp_path), "--seeds", "1", "--quiet"]) == 2
+
+
+def test_default_options_are_the_papers_protocol():
+    parser = argparse.ArgumentParser()
+    table1.add_arguments(parser)
+    args = parser.parse_args(["--out", "x"])
+    assert (args.seeds, args.updates, args.rollouts, args.workers) == (10, 500, 10, 2)
+    config = table1.config_from_args(args)
+    assert config.at == [0, 10, 50, 100, 200, 500]
+    assert len(config.jobs()) == 16
+
+
+def _result(key: str, method: str, curve: np.ndarray) -> table1.JobResult:
+    policy = np.repeat(curve[:, None], 3, axis=1) + np.array([-0.1, 0.0, 0.1])
+    z = np.zeros((2, 3))
+    return table1.JobResult(key, method, policy, policy[1:], z, z, z, z, 0.0, 30)
+
+
+def test_claims_find_where_dl_overtakes():
+    updates = 300
+    k = np.arange(updates + 1)
+    sym = -100.0 / (1.0 + k)  # fast early, slow late
+    dl = np.where(k <= 120, sym - 1.0, sym + 1.0)  # behind until 120, ahead afterwards
+    claims = table1.evaluate_claims({"plane_known": {"DL": _result("plane_known", "DL", dl), "SL": _result("plane_known", "SL", sym)}}, updates)
+    c = claims["plane_known"]
+    assert c["symmetric"] == "SL"
+    assert c["dl_overtakes_at"] == 121
+    assert c["sym_ahead_fraction"] == pytest.approx(120 / 150)
+    assert c["final_difference"] == pytest.approx(-1.0)
+    assert c["welch_p"]["10"] < 0.05
