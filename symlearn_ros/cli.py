@@ -1,2 +1,127 @@
-def main():
-    print("stub")
+"""The ``symlearn`` command line (DESIGN.md section 6).
+
+Subcommands::
+
+    symlearn main                      README's main job (the towel scenario end to end)
+    symlearn up [--domain-id N] [--log-dir DIR] [--realtime]
+    symlearn demo record --task TASK --count K [--seed S]
+    symlearn demo list [--task TASK]
+    symlearn demo delete NAME
+    symlearn learn --strategy {DL,SL,RSL} --task TASK [--surface KIND] --updates N --rollouts R
+                   [--reuse R] [--epsilon E] [--seed S] [--resume RUN_ID]
+    symlearn status [--run-id RUN_ID]
+    symlearn stop
+    symlearn experiment table1 [...] --out DIR
+    symlearn experiment table2 [...] --out DIR
+
+Commands that talk to a running system find it by ``--domain-id``, else
+``ROS_DOMAIN_ID``, else the session file ``symlearn up`` wrote in the data
+directory. Modules are imported lazily so that the ROS-free commands never
+import rclpy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+TASKS = ["path_plane", "path_sphere", "path_cylinder", "valve", "towel_fold"]
+STRATEGIES = ["DL", "SL", "RSL"]
+SURFACES = ["auto", "plane", "sphere", "cylinder", "composed"]
+
+
+def _add_session_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID of the running system (default: env or session file)")
+    p.add_argument("--data-dir", default=None, help="data directory (default: $SYMLEARN_DATA_DIR or ./symlearn_data)")
+    p.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for the system to answer")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``symlearn``."""
+    parser = argparse.ArgumentParser(prog="symlearn", description="Symmetry-exploiting RL of bimanual tasks (ProMPs + REPS) on ROS 2.")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("main", help="README's main job: bring up the nodes, demonstrate, learn (RSL and DL), write a report")
+    p.add_argument("--out", default=None, help="report folder (default: symlearn_data/main-<timestamp>)")
+    p.add_argument("--quick", action="store_true", help="fewer rollouts, for a smoke run")
+    p.set_defaults(module="symlearn_ros.main_job")
+
+    p = sub.add_parser("up", help="start every node; Ctrl-C stops all")
+    p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: a random free one in 140-199)")
+    p.add_argument("--log-dir", default=None, help="one log file per node (default: <data-dir>/logs/<timestamp>)")
+    p.add_argument("--data-dir", default=None, help="demos, runs and reports (default: $SYMLEARN_DATA_DIR or ./symlearn_data)")
+    p.add_argument("--realtime", action="store_true", help="run the simulation in real time instead of lockstep on sim time")
+    p.add_argument("--seed", type=int, default=0, help="simulation seed")
+    p.set_defaults(module="symlearn_ros.client", func_name="cmd_up")
+
+    p = sub.add_parser("demo", help="kinesthetic demonstrations")
+    dsub = p.add_subparsers(dest="demo_command", required=True)
+    d = dsub.add_parser("record", help="the scripted teacher demonstrates K times while the recorder records")
+    d.add_argument("--task", required=True, choices=TASKS)
+    d.add_argument("--count", type=int, required=True, help="number of demonstrations (>= 2 for learning)")
+    d.add_argument("--seed", type=int, default=0, help="seed of the first demonstration (then seed+1, ...)")
+    _add_session_options(d)
+    d.set_defaults(module="symlearn_ros.client", func_name="cmd_demo_record")
+    d = dsub.add_parser("list", help="list recorded demonstrations")
+    d.add_argument("--task", default="", help="only this task")
+    _add_session_options(d)
+    d.set_defaults(module="symlearn_ros.client", func_name="cmd_demo_list")
+    d = dsub.add_parser("delete", help="delete one demonstration")
+    d.add_argument("name")
+    _add_session_options(d)
+    d.set_defaults(module="symlearn_ros.client", func_name="cmd_demo_delete")
+
+    p = sub.add_parser("learn", help="start learning on the running system and follow its progress")
+    p.add_argument("--strategy", required=True, choices=STRATEGIES)
+    p.add_argument("--task", required=True, choices=TASKS)
+    p.add_argument("--surface", default="auto", choices=SURFACES)
+    p.add_argument("--updates", type=int, required=True, help="policy updates")
+    p.add_argument("--rollouts", type=int, required=True, help="rollouts per update")
+    p.add_argument("--reuse", type=int, default=0, help="rollouts of the previous update reused by REPS")
+    p.add_argument("--epsilon", type=float, default=0.0, help="REPS KL bound (0: the task's default)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--resume", default="", metavar="RUN_ID", help="resume this run from its last checkpoint")
+    _add_session_options(p)
+    p.set_defaults(module="symlearn_ros.client", func_name="cmd_learn")
+
+    p = sub.add_parser("status", help="state of a learning run")
+    p.add_argument("--run-id", default="")
+    _add_session_options(p)
+    p.set_defaults(module="symlearn_ros.client", func_name="cmd_status")
+
+    p = sub.add_parser("stop", help="stop the current learning run (it can be resumed)")
+    _add_session_options(p)
+    p.set_defaults(module="symlearn_ros.client", func_name="cmd_stop")
+
+    p = sub.add_parser("experiment", help="the paper's studies (ROS-free)")
+    esub = p.add_subparsers(dest="experiment", required=True)
+    # Their options belong to the experiment modules; main() hands over the arguments.
+    esub.add_parser("table1", help="the simulation study of Table I (path following, DL vs SL/RSL)")
+    esub.add_parser("table2", help="the towel-folding study of Table II (DL vs RSL)")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``symlearn`` console script."""
+    args_list = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    # Experiment modules own their options: parse in two passes.
+    if len(args_list) >= 2 and args_list[0] == "experiment" and args_list[1] in ("table1", "table2"):
+        module = importlib.import_module(f"symlearn_ros.experiments.{args_list[1]}")
+        sub = argparse.ArgumentParser(prog=f"symlearn experiment {args_list[1]}")
+        module.add_arguments(sub)
+        return int(module.run(sub.parse_args(args_list[2:])) or 0)
+    args = parser.parse_args(args_list)
+    module = importlib.import_module(args.module)
+    func = getattr(module, getattr(args, "func_name", "run"))
+    try:
+        return int(func(args) or 0)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -32,9 +32,10 @@ def test_reference_interpolates_the_samples_and_is_at_rest_at_both_ends(model):
         np.testing.assert_allclose(q, path[k], atol=1e-12)
     for t in (1.0, 2.0, 3.0, 5.0):
         q, dq, ddq = ref.evaluate(t)
-        np.testing.assert_array_equal(dq, 0.0)
-        np.testing.assert_array_equal(ddq, 0.0)
-        np.testing.assert_array_equal(q, path[0] if t <= 2.0 else path[-1])
+        np.testing.assert_allclose(dq, 0.0, atol=1e-12)  # clamped: at rest at the ends and held outside
+        if t in (1.0, 5.0):
+            np.testing.assert_array_equal(ddq, 0.0)
+        np.testing.assert_allclose(q, path[0] if t <= 2.0 else path[-1], atol=1e-12)
     _, dq_start, _ = ref.evaluate(2.0 + 1e-9)
     assert np.abs(dq_start).max() < 1e-6  # velocity continuous at the start (clamped spline)
 

@@ -78,7 +78,7 @@ def test_bad_rollouts_are_rejected_and_the_arm_keeps_holding(model):
     with pytest.raises(ValueError, match="point 10 .* outside the configured workspace"):
         ex.start(far, 0.025, 2.0, 0.0, q)
     with pytest.raises(ValueError, match="too fast"):
-        ex.start(left, 0.025, 0.2, 0.0, q + 0.6)
+        ex.start(left + [0.0, 0.0, 0.25], 0.025, 0.2, 0.0, q)
     fast = left.copy()
     with pytest.raises(ValueError, match="limit"):
         ex.start(fast, 0.0005, 1.0, 0.0, q)  # the whole path in 60 ms

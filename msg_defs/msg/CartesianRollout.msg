@@ -10,6 +10,10 @@ builtin_interfaces/Time start_time
 # Sampling period of positions [s]; positions[i] is the target at start_time + i*dt.
 float64 dt
 geometry_msgs/Point[] positions
-# End-effector orientation to hold during the rollout (the demonstrated one).
-# All-zero quaternion: hold the orientation the arm has at start.
+# End-effector orientation to hold during the rollout (the demonstrated one),
+# used when use_orientation is true; otherwise the executor holds the arm's
+# home orientation (gripper pointing down).
+bool use_orientation
 geometry_msgs/Quaternion orientation
+# Open the gripper (release what it holds) when the trajectory ends.
+bool release_at_end

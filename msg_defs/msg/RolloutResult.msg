@@ -5,6 +5,8 @@ string arm
 bool success
 # Human-readable reason when success is false (unreachable point, limit, timeout, cancel).
 string message
+# Sim time at which the commanded trajectory started (the rollout's common start time).
+builtin_interfaces/Time start_time
 # Sampling period of the arrays below [s].
 float64 dt
 # Executed end-effector positions, one per sample [m].

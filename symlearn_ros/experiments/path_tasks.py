@@ -97,6 +97,9 @@ WORKSPACE = np.array([[0.45, 0.95], [-0.45, 0.45], [-0.17, 0.25]])
 PERTURBATION_ANGLE_STD = 6.0
 PERTURBATION_SHIFT_STD = 0.04
 PERTURBATION_RADIUS_STD = 0.03
+#: Variance [m²] added to the ProMP weight covariance fitted to the
+#: demonstrations: the initial exploration of every strategy (see table1).
+EXPLORATION = 4e-4
 #: Reward weight of eq. (10).
 REWARD_WEIGHT = 100.0
 

@@ -47,6 +47,7 @@ import numpy as np
 from scipy import stats
 
 from symlearn_ros.experiments.path_tasks import (
+    EXPLORATION,
     REWARDS,
     PathTask,
     make_path_task,
@@ -82,7 +83,7 @@ DEMO_STREAM, PERTURB_STREAM, LEARN_STREAM = 1, 2, 3
 PROGRESS_EVERY = 10
 #: Exploration variance added to the fitted ProMPs' weight covariance [m²]
 #: (``ProMP(min_variance=...)``): 2 cm standard deviation per weight.
-DEFAULT_EXPLORATION = 4e-4
+DEFAULT_EXPLORATION = EXPLORATION
 
 
 @dataclass(frozen=True)

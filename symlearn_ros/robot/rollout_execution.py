@@ -8,11 +8,17 @@ joint state:
   than :data:`RELATCH_TOLERANCE` (the simulator was reset, a teacher moved
   it), the hold point re-latches to where the arm now is instead of pulling
   it back.
-* **approach**: a minimum-jerk joint motion from where the arm was when the
-  rollout arrived to the IK solution of its first point, ending exactly at
-  the rollout's common start time (so both arms start together).
-* **track**: the rest-to-rest cubic-spline reference through the IK solution
-  of every point (:class:`~symlearn_ros.robot.computed_torque.JointReference`).
+* **approach**: a quintic joint motion
+  (:class:`~symlearn_ros.robot.computed_torque.QuinticSegment`) from the
+  measured state when the rollout arrived to the reference's state at the
+  rollout's first point, arriving exactly at the common start time (so both
+  arms start together) with the rollout's own velocity and acceleration;
+* **track**: the cubic spline through the IK solution of every point, with
+  the path's own end velocities (``bc_type="not-a-knot"``: a sampled ProMP
+  rollout does not start or end at rest, and clamping it would brake within
+  one sample period);
+* **stop**: a quintic blend from the state at the last point to rest over
+  :data:`STOP_TIME` (twice that if the first is too abrupt), then hold.
 
 While tracking, the state at every rollout sample time ``start + i dt`` is
 recorded; at the end :meth:`ArmRolloutExecutor.outcome` gives the executed
@@ -26,21 +32,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from symlearn_ros.robot.computed_torque import ComputedTorqueController, JointReference
+from symlearn_ros.robot.computed_torque import ComputedTorqueController, JointReference, QuinticSegment
 from symlearn_ros.robot.ik import ArmIK
 from symlearn_ros.robot.model import DualArmModel, check_arm
 from symlearn_ros.validation import finite_array, positive_float
 
 #: Joint displacement [rad] beyond which a hold re-latches to the measured pose.
 RELATCH_TOLERANCE = 0.05
-#: Samples of the minimum-jerk approach reference.
-APPROACH_SAMPLES = 40
+#: Duration [s] of the blend to rest after the last point.
+STOP_TIME = 0.5
 
 
-def min_jerk_path(q0: np.ndarray, q1: np.ndarray, n: int) -> np.ndarray:
-    """``n`` samples (n, 7) of a minimum-jerk joint motion from q0 to q1 (uniform in time)."""
-    s = np.linspace(0.0, 1.0, n)[:, None]
-    return q0 + (q1 - q0) * (s**3 * (10.0 - 15.0 * s + 6.0 * s**2))
+def _rest_after(state: tuple[np.ndarray, np.ndarray, np.ndarray], duration: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where a joint state (q, dq, ddq) comes to rest when braked over ``duration``: ``q + dq T / 2``, at rest."""
+    q, dq, _ = state
+    zero = np.zeros_like(q)
+    return q + 0.5 * duration * dq, zero, zero.copy()
 
 
 @dataclass
@@ -95,6 +102,7 @@ class ArmRolloutExecutor:
         self._hold_ctrl: ComputedTorqueController | None = None
         self._approach: ComputedTorqueController | None = None
         self._track: ComputedTorqueController | None = None
+        self._stop: ComputedTorqueController | None = None
         self._targets = np.zeros((0, 3))
         self._sample_times = np.zeros(0)
         self._recorded: list[tuple[np.ndarray, np.ndarray]] = []
@@ -136,6 +144,7 @@ class ArmRolloutExecutor:
         now: float,
         q_now: object,
         rotation: object | None = None,
+        dq_now: object | None = None,
     ) -> None:
         """Plan a rollout: IK, approach, reference, limit checks.
 
@@ -151,6 +160,8 @@ class ArmRolloutExecutor:
             Measured joint positions [rad].
         rotation : array_like, shape (3, 3), optional
             Gripper rotation to hold (default: the current one).
+        dq_now : array_like, shape (7,), optional
+            Measured joint velocities [rad/s] (default: at rest).
 
         Raises
         ------
@@ -164,6 +175,7 @@ class ArmRolloutExecutor:
         targets = finite_array(positions, "positions", shape=(None, 3), min_len=2)
         step = positive_float(dt, "dt")
         q0 = finite_array(q_now, "q_now", shape=(7,))
+        dq0 = np.zeros(7) if dq_now is None else finite_array(dq_now, "dq_now", shape=(7,))
         t_start = float(finite_array(start_time, "start_time", shape=()))
         t_now = float(finite_array(now, "now", shape=()))
         if t_start <= t_now + 2 * step:
@@ -174,22 +186,33 @@ class ArmRolloutExecutor:
             raise ValueError(f"point {i} {np.round(targets[i], 3).tolist()} m is outside the configured workspace")
         rot = None if rotation is None else finite_array(rotation, "rotation", shape=(3, 3))
         q_path = self.ik.solve(targets, q0, rot).q
-        approach_ref = JointReference(
-            min_jerk_path(q0, q_path[0], APPROACH_SAMPLES), (t_start - t_now) / (APPROACH_SAMPLES - 1), t_now
-        )
+        track_ref = JointReference(q_path, step, t_start, bc_type="not-a-knot")
+        track = ComputedTorqueController(self.model, self.arm, track_ref)
         try:
-            approach = ComputedTorqueController(self.model, self.arm, approach_ref)
+            approach = ComputedTorqueController(
+                self.model, self.arm, QuinticSegment(t_now, t_start, (q0, dq0, np.zeros(7)), track_ref.evaluate(t_start))
+            )
         except ValueError as exc:
             raise ValueError(f"approach to the first point is too fast for a start in {t_start - t_now:.2f} s: {exc}") from exc
-        track = ComputedTorqueController(self.model, self.arm, JointReference(q_path, step, t_start))
-        self._approach, self._track = approach, track
+        end_state = track_ref.evaluate(track_ref.t_end)
+        stop = None
+        for duration in (STOP_TIME, 2 * STOP_TIME, 4 * STOP_TIME):
+            try:
+                segment = QuinticSegment(track_ref.t_end, track_ref.t_end + duration, end_state, _rest_after(end_state, duration))
+                stop = ComputedTorqueController(self.model, self.arm, segment, record=False)
+                break
+            except ValueError as exc:
+                reason = exc
+        if stop is None:
+            raise ValueError(f"the arm cannot come to rest after the last point: {reason}")
+        self._approach, self._track, self._stop = approach, track, stop
         self._targets = targets
         self._sample_times = t_start + step * np.arange(targets.shape[0])
         self._recorded = []
 
     def cancel(self) -> None:
         """Abandon the current rollout and hold where the arm is."""
-        self._approach = self._track = None
+        self._approach = self._track = self._stop = None
         self._hold_q = None
 
     # -------------------------------------------------------------- control
@@ -203,6 +226,11 @@ class ArmRolloutExecutor:
             if k < self._sample_times.size and t >= self._sample_times[k] - 1e-9:
                 self._recorded.append((np.asarray(q, dtype=float).copy(), self._track.last_acceleration))
             return tau
+        if self._stop is not None:
+            if t <= self._stop.reference.t_end:
+                return self._stop.command(t, q, dq)
+            self._hold(self._stop.reference.evaluate(self._stop.reference.t_end)[0])
+            self._stop = None
         if self._hold_q is None or np.max(np.abs(np.asarray(q) - self._hold_q)) > RELATCH_TOLERANCE:
             self._hold(np.asarray(q, dtype=float))
         return self._hold_ctrl.command(t, q, dq)  # type: ignore[union-attr]
@@ -212,7 +240,7 @@ class ArmRolloutExecutor:
         self._hold_ctrl = ComputedTorqueController(self.model, self.arm, JointReference(np.stack([q, q]), 1.0), record=False)
 
     def outcome(self) -> RolloutOutcome:
-        """The finished rollout's outcome; the arm then holds its final pose.
+        """The finished rollout's outcome; the arm then comes to rest and holds.
 
         Raises
         ------
@@ -225,7 +253,5 @@ class ArmRolloutExecutor:
         acc = np.stack([r[1] for r in self._recorded])
         executed, _ = self.model.fk_path(self.arm, q)
         errors = np.linalg.norm(executed - self._targets, axis=1)
-        final = self._track.reference.evaluate(self._track.reference.t_end)[0]  # type: ignore[union-attr]
         self._approach = self._track = None
-        self._hold(final)
         return RolloutOutcome(executed, errors, q, acc)

@@ -1,0 +1,267 @@
+"""The ``symlearn`` subcommands that run or talk to the node system.
+
+``up`` starts every node (see :mod:`symlearn_ros.launcher`); the others are
+thin clients of the running nodes' services, actions and topics, used the way
+``ros2 service call`` / ``ros2 action send_goal`` would be.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+from threading import Event
+
+from symlearn_ros.launcher import NodeSystem, pick_domain_id, read_session
+
+DEFAULT_DATA_DIR = "symlearn_data"
+
+
+def data_dir_of(args: argparse.Namespace) -> Path:
+    """``--data-dir``, else ``$SYMLEARN_DATA_DIR``, else ``./symlearn_data``."""
+    return Path(getattr(args, "data_dir", None) or os.environ.get("SYMLEARN_DATA_DIR") or DEFAULT_DATA_DIR)
+
+
+def _use_domain(args: argparse.Namespace) -> int:
+    """Select the ROS domain of the running system for this process."""
+    domain = getattr(args, "domain_id", None)
+    if domain is None and os.environ.get("ROS_DOMAIN_ID"):
+        domain = int(os.environ["ROS_DOMAIN_ID"])
+    if domain is None:
+        session = read_session(data_dir_of(args))
+        if session is None:
+            raise SystemExit(
+                f"no running system found: pass --domain-id, set ROS_DOMAIN_ID, or start one with `symlearn up` (session file in {data_dir_of(args)})"
+            )
+        domain = int(session["domain_id"])
+    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    return domain
+
+
+def _client():
+    from symlearn_ros.ros_client import RosClient
+
+    return RosClient()
+
+
+def system_params(data_dir: Path, realtime: bool = False, seed: int = 0) -> dict[str, dict[str, object]]:
+    """Parameters of every node for a session on ``data_dir``."""
+    sim = {"seed": seed}
+    if realtime:
+        sim["mode"] = "realtime"
+    return {"*": {"data_dir": str(data_dir.resolve())}, "sim_bridge": sim}
+
+
+def cmd_up(args: argparse.Namespace) -> int:
+    """``symlearn up``: start every node and wait for Ctrl-C."""
+    data = data_dir_of(args)
+    domain = args.domain_id if args.domain_id is not None else pick_domain_id()
+    log_dir = Path(args.log_dir) if args.log_dir else data / "logs" / time.strftime("%Y%m%d-%H%M%S")
+    system = NodeSystem(domain, log_dir, system_params(data, args.realtime, args.seed))
+    system.start()
+    session = system.write_session(data)
+    print(f"symlearn: {len(system.nodes)} nodes up on ROS_DOMAIN_ID={domain} (localhost only); logs in {log_dir}")
+    print(f"  session file {session}; in another shell: export ROS_DOMAIN_ID={domain}")
+    print("  Ctrl-C stops every node")
+    try:
+        while True:
+            time.sleep(1.0)
+            dead = system.dead()
+            if dead:
+                for label in dead:
+                    print(f"symlearn: {label} exited; last log lines:\n{system.log_tail(label)}", file=sys.stderr)
+                return 1
+    except KeyboardInterrupt:
+        print("symlearn: stopping")
+        return 0
+    finally:
+        codes = system.stop()
+        session.unlink(missing_ok=True)
+        print("symlearn: stopped " + ", ".join(f"{k} ({v})" for k, v in codes.items()))
+
+
+def record_demos(client, task: str, count: int, seed: int, timeout: float = 120.0, log=print) -> list[str]:
+    """Reset, record and demonstrate ``count`` times; returns the saved demo messages.
+
+    Raises
+    ------
+    RosError
+        If a step fails (the message says which).
+    """
+    from std_srvs.srv import Trigger
+    from symlearn_msgs.action import Demonstrate
+    from symlearn_msgs.srv import ResetSim
+
+    from symlearn_ros.ros_client import RosError
+
+    client.set_parameters("/demo_recorder", {"task": task}, timeout)
+    saved = []
+    for i in range(count):
+        reset = client.call(ResetSim, "/sim_bridge/reset", ResetSim.Request(task=task, seed=seed, demo_index=i, demo_count=count), timeout)
+        if not reset.success:
+            raise RosError(reset.message)
+        client.sim_time()
+        time.sleep(0.2)  # let the hold re-latch at the new pose before recording
+        start = client.call(Trigger, "/demo_recorder/start", Trigger.Request(), timeout)
+        if not start.success:
+            raise RosError(start.message)
+        status, result = client.send_goal(Demonstrate, "/sim_bridge/demonstrate", Demonstrate.Goal(task=task, seed=seed, index=i, count=count), timeout)
+        stop = client.call(Trigger, "/demo_recorder/stop", Trigger.Request(), timeout)
+        if not result.success:
+            raise RosError(f"demonstration {i} failed: {result.message}")
+        if not stop.success:
+            raise RosError(stop.message)
+        log(f"  demo {i + 1}/{count}: {stop.message}")
+        saved.append(stop.message)
+    return saved
+
+
+def cmd_demo_record(args: argparse.Namespace) -> int:
+    """``symlearn demo record``."""
+    if args.count < 1:
+        raise SystemExit("--count must be at least 1")
+    _use_domain(args)
+    from symlearn_ros.ros_client import RosError
+
+    with _client() as client:
+        print(f"recording {args.count} demonstration(s) of {args.task} with the scripted teacher")
+        try:
+            record_demos(client, args.task, args.count, args.seed, args.timeout)
+        except RosError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 1
+    return 0
+
+
+def cmd_demo_list(args: argparse.Namespace) -> int:
+    """``symlearn demo list``."""
+    _use_domain(args)
+    from symlearn_msgs.srv import ListDemos
+
+    with _client() as client:
+        r = client.call(ListDemos, "/demo_recorder/list", ListDemos.Request(task=args.task), args.timeout)
+    if not r.names:
+        print("no demonstrations")
+    for name, task, n, d, bag in zip(r.names, r.tasks, r.n_samples, r.durations, r.bag_paths):
+        print(f"{name:24s} {task:16s} {n:6d} samples {d:7.2f} s  {bag}")
+    return 0
+
+
+def cmd_demo_delete(args: argparse.Namespace) -> int:
+    """``symlearn demo delete NAME``."""
+    _use_domain(args)
+    from symlearn_msgs.srv import DeleteDemo
+
+    with _client() as client:
+        r = client.call(DeleteDemo, "/demo_recorder/delete", DeleteDemo.Request(name=args.name), args.timeout)
+    print(r.message)
+    return 0 if r.success else 1
+
+
+STATE_NAMES = {0: "idle", 1: "starting", 2: "running", 3: "completed", 4: "stopped", 5: "failed"}
+
+
+def format_progress(msg) -> str:
+    """One line per update of a LearningProgress message."""
+    return (
+        f"[{msg.run_id}] update {msg.update_index}/{msg.n_updates} {STATE_NAMES.get(msg.state, msg.state)}: "
+        f"mean reward {msg.mean_reward:.4g} (95% CI {msg.ci95_low:.4g} .. {msg.ci95_high:.4g}), "
+        f"{len(msg.rewards)} rollouts, KL {msg.kl:.3g}" + (f" - {msg.message}" if msg.message else "")
+    )
+
+
+def run_learning(client, request, timeout: float, log=print):
+    """Start a run, print its progress until it ends; returns the final LearningProgress.
+
+    Raises
+    ------
+    RosError
+        If the learner refuses the request or the run does not end within ``timeout``.
+    """
+    from symlearn_msgs.msg import LearningProgress
+    from symlearn_msgs.srv import StartLearning
+
+    from symlearn_ros.nodes.common import LATCHED_QOS
+    from symlearn_ros.ros_client import RosError
+
+    done = Event()
+    box: dict[str, object] = {}
+
+    def on_progress(msg: LearningProgress) -> None:
+        run_id = box.get("run_id")
+        if run_id is None or msg.run_id != run_id or box.get("last") == (msg.update_index, msg.state):
+            return
+        box["last"] = (msg.update_index, msg.state)
+        log(format_progress(msg))
+        if msg.state in (LearningProgress.STATE_COMPLETED, LearningProgress.STATE_STOPPED, LearningProgress.STATE_FAILED):
+            box["final"] = msg
+            done.set()
+
+    client.subscribe(LearningProgress, "/learner/progress", on_progress, LATCHED_QOS)
+    response = client.call(StartLearning, "/learner/start_learning", request, 60.0)
+    if not response.accepted:
+        raise RosError(f"learner refused: {response.message}")
+    box["run_id"] = response.run_id
+    log(f"run {response.run_id} started: {response.message}")
+    if not done.wait(timeout):
+        raise RosError(f"run {response.run_id} did not finish within {timeout:.0f} s")
+    return box["final"], response
+
+
+def cmd_learn(args: argparse.Namespace) -> int:
+    """``symlearn learn``: start learning and follow it; exit 0 when the run completes."""
+    _use_domain(args)
+    from symlearn_msgs.msg import LearningProgress
+    from symlearn_msgs.srv import LearningStatus, StartLearning
+
+    from symlearn_ros.ros_client import RosError
+
+    request = StartLearning.Request(
+        strategy=args.strategy,
+        surface=args.surface,
+        task=args.task,
+        n_updates=max(args.updates, 0),
+        n_rollouts=max(args.rollouts, 0),
+        n_reuse=max(args.reuse, 0),
+        epsilon=args.epsilon,
+        seed=args.seed,
+        resume_run_id=args.resume,
+    )
+    with _client() as client:
+        try:
+            final, response = run_learning(client, request, timeout=max(args.timeout, 24 * 3600.0))
+        except RosError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 1
+        status = client.call(LearningStatus, "/learner/status", LearningStatus.Request(run_id=response.run_id), 30.0)
+    print(f"run {response.run_id} {STATE_NAMES.get(final.state)}; report folder: {status.run_dir}")
+    return 0 if final.state == LearningProgress.STATE_COMPLETED else 1
+
+
+def cmd_status(args: argparse.Namespace) -> int:
+    """``symlearn status``."""
+    _use_domain(args)
+    from symlearn_msgs.srv import LearningStatus
+
+    with _client() as client:
+        r = client.call(LearningStatus, "/learner/status", LearningStatus.Request(run_id=args.run_id), args.timeout)
+    if not r.found:
+        print(r.message or "no such run")
+        return 1
+    print(format_progress(r.progress))
+    print(f"run folder: {r.run_dir}")
+    return 0
+
+
+def cmd_stop(args: argparse.Namespace) -> int:
+    """``symlearn stop``."""
+    _use_domain(args)
+    from std_srvs.srv import Trigger
+
+    with _client() as client:
+        r = client.call(Trigger, "/learner/stop", Trigger.Request(), args.timeout)
+    print(r.message)
+    return 0 if r.success else 1

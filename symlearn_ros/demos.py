@@ -1,0 +1,342 @@
+"""Recorded kinesthetic demonstrations on disk.
+
+One folder per demonstration under ``<data_dir>/demos/``::
+
+    <name>/bag/            rosbag2 bag (MCAP storage, version 9): /joint_states
+    <name>/demo.npz        arrays the learner reads (see DemoRecording.save)
+
+While a demonstration is being recorded it lives in ``.<name>.partial/``;
+:meth:`DemoStore.finish` writes ``demo.npz`` atomically and renames the folder
+in one step. A recording that never finished (recorder killed, stopped after
+a few samples) therefore never looks like a demonstration: :meth:`DemoStore.list`
+reports it as partial and :meth:`DemoStore.load_task` does not use it.
+
+The bag is written with the ``rosbags`` package (rosbag2's recorder is not
+available with the wheels); ``rclpy.serialization.deserialize_message`` and
+``ros2 bag`` read it.
+"""
+
+from __future__ import annotations
+
+import shutil
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from rosbags.rosbag2 import Writer
+from rosbags.rosbag2.enums import StoragePlugin
+from rosbags.typesys import Stores, get_typestore
+
+from symlearn_ros.storage import confined_path, read_npz, safe_name, write_npz_atomic
+from symlearn_ros.validation import finite_array
+
+JOINT_STATES_TOPIC = "/joint_states"
+JOINT_STATE_TYPE = "sensor_msgs/msg/JointState"
+DEMO_FORMAT = "symlearn_ros.demo"
+DEMO_VERSION = 1
+#: Fewest samples a demonstration must have to be usable.
+MIN_SAMPLES = 20
+
+_TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+
+
+@dataclass
+class DemoInfo:
+    """What :meth:`DemoStore.list` reports about one demonstration."""
+
+    name: str
+    task: str
+    n_samples: int
+    duration: float
+    bag_path: str
+    partial: bool = False
+    problem: str = ""
+
+
+@dataclass
+class TaskDemos:
+    """The usable demonstrations of a task, resampled to a common phase.
+
+    Attributes
+    ----------
+    left, right : numpy.ndarray, shape (K, n_steps, 3)
+        End-effector paths [m].
+    names : list of str
+        The demonstrations used.
+    problems : list of str
+        One message per demonstration that was skipped and why.
+    quat_left, quat_right : numpy.ndarray, shape (K, 4)
+        End-effector orientation (x, y, z, w) at each demonstration's start.
+    """
+
+    left: np.ndarray
+    right: np.ndarray
+    names: list[str]
+    problems: list[str]
+    quat_left: np.ndarray
+    quat_right: np.ndarray
+
+
+class BagRecorder:
+    """Streams ``/joint_states`` messages into a rosbag2 MCAP bag.
+
+    Parameters
+    ----------
+    path : Path
+        Bag folder to create (must not exist).
+    """
+
+    def __init__(self, path: Path) -> None:
+        self._writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
+        self._writer.open()
+        self._conn = self._writer.add_connection(JOINT_STATES_TOPIC, JOINT_STATE_TYPE, typestore=_TYPESTORE)
+        self._cls = _TYPESTORE.types[JOINT_STATE_TYPE]
+        self._header = _TYPESTORE.types["std_msgs/msg/Header"]
+        self._time = _TYPESTORE.types["builtin_interfaces/msg/Time"]
+
+    def write(self, stamp_ns: int, names: list[str], position: np.ndarray, velocity: np.ndarray, effort: np.ndarray) -> None:
+        """Append one joint state (stamp in ns of sim time)."""
+        header = self._header(stamp=self._time(sec=stamp_ns // 1_000_000_000, nanosec=stamp_ns % 1_000_000_000), frame_id="")
+        msg = self._cls(
+            header=header,
+            name=list(names),
+            position=np.asarray(position, dtype=np.float64),
+            velocity=np.asarray(velocity, dtype=np.float64),
+            effort=np.asarray(effort, dtype=np.float64),
+        )
+        self._writer.write(self._conn, stamp_ns, _TYPESTORE.serialize_cdr(msg, JOINT_STATE_TYPE))
+
+    def close(self) -> None:
+        """Finish the bag (writes the MCAP summary and metadata.yaml)."""
+        self._writer.close()
+
+
+@dataclass
+class DemoRecording:
+    """A demonstration being recorded: joint samples and, at the end, EE paths.
+
+    Attributes
+    ----------
+    times : list of float
+        Sample times [s] (sim time).
+    positions : list of numpy.ndarray, each (n_joints,)
+        Joint positions [rad].
+    """
+
+    name: str
+    task: str
+    joint_names: list[str]
+    times: list[float] = field(default_factory=list)
+    positions: list[np.ndarray] = field(default_factory=list)
+
+    def add(self, t: float, q: np.ndarray) -> None:
+        """Append one sample (t in s, q (n_joints,) rad)."""
+        self.times.append(float(t))
+        self.positions.append(np.asarray(q, dtype=float).copy())
+
+
+class DemoStore:
+    """The demonstrations of a data directory.
+
+    Parameters
+    ----------
+    data_dir : path
+        Root data directory; demonstrations live in ``data_dir/demos``.
+    """
+
+    def __init__(self, data_dir: str | Path) -> None:
+        self.root = Path(data_dir) / "demos"
+        self.root.mkdir(parents=True, exist_ok=True)
+
+    def partial_dir(self, name: str) -> Path:
+        """Folder of a recording in progress."""
+        return self.root / f".{safe_name(name, 'demo name')}.partial"
+
+    def begin(self, name: str) -> BagRecorder:
+        """Create the partial folder of a new recording and its bag.
+
+        Raises
+        ------
+        ValueError
+            If ``name`` is not a plain name or the demonstration exists already.
+        """
+        final = confined_path(self.root, name)
+        if final.exists():
+            raise ValueError(f"demo {name!r} exists already; delete it first")
+        partial = self.partial_dir(name)
+        if partial.exists():
+            shutil.rmtree(partial)
+        partial.mkdir(parents=True)
+        return BagRecorder(partial / "bag")
+
+    def finish(
+        self,
+        rec: DemoRecording,
+        ee_left: np.ndarray,
+        ee_right: np.ndarray,
+        quat_left: np.ndarray,
+        quat_right: np.ndarray,
+        min_samples: int = MIN_SAMPLES,
+    ) -> Path:
+        """Write the arrays of a finished recording and publish it atomically.
+
+        Parameters
+        ----------
+        rec : DemoRecording
+        ee_left, ee_right : numpy.ndarray, shape (n_samples, 3)
+            End-effector positions from forward kinematics [m].
+        quat_left, quat_right : numpy.ndarray, shape (n_samples, 4)
+            End-effector orientations as quaternions (x, y, z, w).
+        min_samples : int
+            Recordings with fewer samples are rejected (and stay partial).
+
+        Raises
+        ------
+        ValueError
+            If the recording is too short or holds NaN; the partial folder is
+            kept so the user can inspect it.
+        """
+        n = len(rec.times)
+        if n < min_samples:
+            raise ValueError(f"demo {rec.name!r} has only {n} samples (at least {min_samples} needed); it was not saved")
+        q = np.stack(rec.positions)
+        t = np.asarray(rec.times)
+        for arr, what in ((q, "joint positions"), (ee_left, "left end-effector positions"), (ee_right, "right end-effector positions")):
+            if not np.all(np.isfinite(arr)):
+                raise ValueError(f"demo {rec.name!r} has NaN/inf {what}; it was not saved")
+        if np.any(np.diff(t) <= 0):
+            raise ValueError(f"demo {rec.name!r} has non-increasing time stamps; it was not saved")
+        partial = self.partial_dir(rec.name)
+        write_npz_atomic(
+            partial / "demo.npz",
+            format=np.array(DEMO_FORMAT),
+            version=np.array(DEMO_VERSION),
+            name=np.array(rec.name),
+            task=np.array(rec.task),
+            joint_names=np.array(rec.joint_names),
+            t=t,
+            q=q,
+            ee_left=np.asarray(ee_left, dtype=float),
+            ee_right=np.asarray(ee_right, dtype=float),
+            quat_left=np.asarray(quat_left, dtype=float),
+            quat_right=np.asarray(quat_right, dtype=float),
+        )
+        final = confined_path(self.root, rec.name)
+        partial.rename(final)
+        return final
+
+    def discard(self, name: str) -> None:
+        """Remove the partial folder of an abandoned recording."""
+        partial = self.partial_dir(name)
+        if partial.exists():
+            shutil.rmtree(partial)
+
+    def delete(self, name: str) -> None:
+        """Delete a demonstration (its bag and arrays).
+
+        Raises
+        ------
+        ValueError
+            If there is no such demonstration.
+        """
+        path = confined_path(self.root, name)
+        if not path.is_dir():
+            raise ValueError(f"no demo named {name!r}")
+        shutil.rmtree(path)
+
+    def next_name(self, task: str) -> str:
+        """``<task>_<NNN>`` with the first free number."""
+        safe_name(task, "task")
+        used = {p.name.lstrip(".").removesuffix(".partial") for p in self.root.iterdir()}
+        i = 0
+        while f"{task}_{i:03d}" in used:
+            i += 1
+        return f"{task}_{i:03d}"
+
+    def list(self, task: str = "") -> list[DemoInfo]:
+        """Every demonstration (finished, partial or unreadable) of ``task`` (all if empty)."""
+        out = []
+        for path in sorted(self.root.iterdir()):
+            if path.name.startswith(".") and path.name.endswith(".partial"):
+                name = path.name[1:].removesuffix(".partial")
+                if not task or name.startswith(task + "_"):
+                    out.append(DemoInfo(name, "", 0, 0.0, str(path / "bag"), partial=True, problem="recording did not finish"))
+                continue
+            if not path.is_dir():
+                continue
+            try:
+                data = self._read(path)
+            except ValueError as exc:
+                if not task or path.name.startswith(task + "_"):
+                    out.append(DemoInfo(path.name, "", 0, 0.0, str(path / "bag"), problem=str(exc)))
+                continue
+            if task and str(data["task"]) != task:
+                continue
+            t = data["t"]
+            out.append(DemoInfo(path.name, str(data["task"]), int(t.size), float(t[-1] - t[0]), str(path / "bag")))
+        return out
+
+    def _read(self, path: Path) -> dict[str, np.ndarray]:
+        data = read_npz(path / "demo.npz")
+        if str(data.get("format", "")) != DEMO_FORMAT:
+            raise ValueError(f"{path / 'demo.npz'} is not a symlearn demo")
+        if int(data["version"]) != DEMO_VERSION:
+            raise ValueError(f"{path / 'demo.npz'} has version {int(data['version'])}, expected {DEMO_VERSION}")
+        return data
+
+    def load(self, name: str) -> dict[str, np.ndarray]:
+        """Arrays of one demonstration (``t``, ``q``, ``ee_left``, ``ee_right``, ...).
+
+        Raises
+        ------
+        ValueError
+            If it does not exist, is partial, or its file is corrupt.
+        """
+        path = confined_path(self.root, name)
+        if not path.is_dir():
+            partial = self.partial_dir(name)
+            raise ValueError(f"demo {name!r} " + ("did not finish recording" if partial.exists() else "does not exist"))
+        return self._read(path)
+
+    def load_task(self, task: str, n_steps: int) -> "TaskDemos":
+        """The usable demonstrations of a task, resampled uniformly in phase.
+
+        Each demonstration's end-effector paths are resampled (linear
+        interpolation in time) to ``n_steps`` samples from its first to its
+        last sample, so demonstrations of different durations share the phase
+        [0, 1] the ProMPs use.
+
+        Returns
+        -------
+        TaskDemos
+
+        Raises
+        ------
+        ValueError
+            If fewer than 2 usable demonstrations remain (the messages say why).
+        """
+        lefts, rights, names, problems, quats = [], [], [], [], []
+        for info in self.list(task):
+            if info.partial or info.problem:
+                problems.append(f"demo {info.name!r} skipped: {info.problem}")
+                continue
+            try:
+                data = self.load(info.name)
+                t = finite_array(data["t"], f"demo {info.name!r} times", ndim=1)
+                left = finite_array(data["ee_left"], f"demo {info.name!r} left path", shape=(t.size, 3))
+                right = finite_array(data["ee_right"], f"demo {info.name!r} right path", shape=(t.size, 3))
+                if t.size < MIN_SAMPLES:
+                    raise ValueError(f"demo {info.name!r} has only {t.size} samples")
+            except (ValueError, KeyError) as exc:
+                problems.append(f"demo {info.name!r} skipped: {exc}")
+                continue
+            grid = np.linspace(t[0], t[-1], n_steps)
+            lefts.append(np.stack([np.interp(grid, t, left[:, d]) for d in range(3)], axis=1))
+            rights.append(np.stack([np.interp(grid, t, right[:, d]) for d in range(3)], axis=1))
+            names.append(info.name)
+            quats.append((data["quat_left"][0], data["quat_right"][0]))
+        if len(names) < 2:
+            detail = "; ".join(problems) or "none recorded"
+            raise ValueError(f"task {task!r} needs at least 2 usable demos, found {len(names)} ({detail})")
+        q = np.array(quats)
+        return TaskDemos(np.stack(lefts), np.stack(rights), names, problems, q[:, 0], q[:, 1])

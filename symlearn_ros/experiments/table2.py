@@ -1,0 +1,774 @@
+"""The towel-folding study of Section V-B (Table II, Fig. 9), without ROS.
+
+Protocol
+--------
+``--demos`` teacher demonstrations of the fold
+(:func:`~symlearn_ros.experiments.towel_task.demos`, drawn once per root
+seed: every run starts from the same policy), ProMPs with ``M = 15``,
+``h = 0.0167`` and the exploration variance ``--exploration`` added to their
+weight covariance, and a symmetry plane estimated from the demonstrations
+(:func:`~symlearn_ros.estimation.estimate_surface`, the paper's "symmetry
+plane estimate"; RSL explores its parameters with their per-demonstration
+covariance). DL and RSL then learn for ``--updates`` REPS updates of
+``--rollouts`` rollouts, each update reusing the previous ``--reuse``
+rollouts, in ``--seeds`` independent runs. Every rollout is scored by
+:meth:`~symlearn_ros.experiments.towel_task.TowelTask.evaluate` (IK, joint
+references, cloth, roof Kinect, eq. 11).
+
+Iteration ``k`` (0 = START) draws the rollouts of the policy after ``k``
+updates; the rollouts of iterations 0 .. updates - 1 feed the updates, those
+of the last iteration only measure the final policy. Every iteration also
+scores the mean policy (no exploration).
+
+Reported statistic
+------------------
+``mean`` / ``std`` (and the curves) are the mean ± sample standard
+deviation over the seeds of the *mean rollout reward* of an iteration:
+the paper's Table II summarizes the rollouts of one real-robot run, so the
+rollouts, not the mean policy, are what it reports. Over seeds, the ± is the
+run-to-run spread of that mean, far smaller than the spread of single
+rollouts; ``rollout_spread`` (the standard deviation over an iteration's
+rollouts, averaged over the seeds) is the quantity comparable with the
+paper's ±. The mean-policy reward is stored as ``policy_mean`` /
+``policy_std``.
+
+Common random numbers: rollout ``r`` of iteration ``k`` of run ``i`` is
+scored with the same towel (grip strengths) and camera noise for both
+methods, so their difference is not blurred by the scene's randomness.
+
+Parallelism and determinism
+---------------------------
+The strategies are batched over the seeds (``n_runs = seeds``); the cost is
+the cloth (about 0.7 s a rollout), so all rollouts of an iteration, both
+methods and every seed, are scored on ``--workers`` processes, each with its
+own :class:`~symlearn_ros.experiments.towel_task.TowelTask`. Every random
+stream comes from ``numpy.random.SeedSequence([seed, stream, ...])`` and a
+rollout's score depends only on its paths and its own stream, so the
+results depend on ``--seed`` only, not on the number of workers.
+
+Command line::
+
+    python -m symlearn_ros.experiments.table2 --out runs/table2 [--seeds 5] [--updates 5]
+        [--rollouts 12] [--reuse 12] [--workers 2]
+
+writes ``table2.json`` (DESIGN.md §6 schema, like ``table1.json``),
+``table2.md`` (ours next to the paper's), ``rewards_towel_fold.png`` (Fig. 9
+style: mean rollout reward and mean-policy reward, 95 % CI over the seeds,
+and the paper's values) and ``towel_strip_<method>.png`` (the roof camera's colour image of the mean
+policy's fold of run 0 at START, after the first update and at the end).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import sys
+import time
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor, as_completed
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy import stats
+
+from sim_bridge.towel_scene import reference_fold_path
+from symlearn_ros.estimation import estimate_surface
+from symlearn_ros.experiments import towel_task
+from symlearn_ros.experiments.table1 import COLORS, _ci95, _fmt, _rng, load_paper_tables
+from symlearn_ros.experiments.towel_task import FoldShape, TowelTask
+from symlearn_ros.learning import STRATEGIES, make_strategy
+from symlearn_ros.perception.towel_reward import A_REF, B_REF
+from symlearn_ros.promp import ProMP
+from symlearn_ros.reps import DEFAULT_COV_SHARE, check_cov_share, check_epsilon
+from symlearn_ros.surfaces import Surface
+from symlearn_ros.validation import positive_float, positive_int
+
+#: Key of the study in ``table2.json`` (the task name, DESIGN.md §6).
+SCENARIO = "towel_fold"
+#: Methods compared (Table II).
+METHODS = ("DL", "RSL")
+#: Iterations at which Table II reports the rewards (START, 1 .. 5 updates).
+AT = (0, 1, 2, 3, 4, 5)
+#: Independent random streams of the study (first entry after the root seed).
+DEMO_STREAM, LEARN_STREAM, SCORE_STREAM, FLAT_STREAM, REFERENCE_STREAM = 1, 3, 4, 5, 6
+#: A learned fold is "a fold" if its bounding rectangle's sides are within this
+#: relative error of ``(A_r, B_r)`` ...
+SIDE_TOLERANCE = 0.10
+#: ... and its wrinkle indicator is at most this multiple of the flat towel's
+#: (the ideal scripted fold, with its crease, measures 1.2 times the flat towel).
+FLAT_TOLERANCE = 1.5
+
+
+@dataclass(frozen=True)
+class Config:
+    """Settings of one study (see :func:`add_arguments` for their meaning)."""
+
+    seeds: int = 5
+    updates: int = towel_task.UPDATES
+    rollouts: int = towel_task.ROLLOUTS
+    reuse: int = towel_task.REUSE
+    epsilon: float = towel_task.EPSILON
+    cov_share: float = DEFAULT_COV_SHARE
+    n_basis: int = towel_task.N_BASIS
+    width: float = towel_task.WIDTH
+    demos: int = 5
+    exploration: float = towel_task.EXPLORATION
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        positive_int(self.seeds, "seeds", minimum=2)
+        positive_int(self.updates, "updates")
+        positive_int(self.rollouts, "rollouts", minimum=2)
+        positive_int(self.reuse, "reuse", minimum=0)
+        check_epsilon(self.epsilon)
+        check_cov_share(self.cov_share)
+        positive_int(self.n_basis, "n_basis", minimum=2)
+        positive_float(self.width, "width")
+        positive_int(self.demos, "demos", minimum=2)
+        positive_float(self.exploration, "exploration")
+        positive_int(self.seed, "seed", minimum=0)
+
+    @property
+    def at(self) -> list[int]:
+        """The Table II iterations that this run reaches."""
+        return [a for a in AT if a <= self.updates]
+
+    @property
+    def strip_at(self) -> tuple[int, ...]:
+        """Iterations of the image strips: START, after the first update, final."""
+        return (0, 1, self.updates) if self.updates > 1 else (0, self.updates)
+
+    @property
+    def n_scores(self) -> int:
+        """Rollouts scored by the study (learning rollouts, mean policies, flat towels, reference fold)."""
+        return len(METHODS) * (self.updates + 1) * self.seeds * (self.rollouts + 1) + self.seeds + 1
+
+
+@dataclass(frozen=True)
+class Setup:
+    """What both methods start from (deterministic given the root seed).
+
+    Attributes
+    ----------
+    left_demos, right_demos : numpy.ndarray, shape (K, N_t, 3)
+        The teacher's demonstrations [m].
+    promp_left, promp_right : ProMP
+        Fitted to them, with the exploration variance.
+    surface : Surface
+        The symmetry plane estimated from them.
+    surface_cov : numpy.ndarray, shape (4, 4)
+        Covariance of the plane's parameters over the demonstrations.
+    """
+
+    left_demos: np.ndarray
+    right_demos: np.ndarray
+    promp_left: ProMP
+    promp_right: ProMP
+    surface: Surface
+    surface_cov: np.ndarray
+
+
+def build_setup(config: Config) -> Setup:
+    """Demonstrations, ProMPs and the symmetry plane estimate of a study."""
+    left, right = towel_task.demos(config.demos, _rng(config, DEMO_STREAM))
+    fit = {"n_basis": config.n_basis, "width": config.width, "min_variance": config.exploration}
+    surface, surface_cov = estimate_surface("plane", left, right)
+    return Setup(left, right, ProMP(**fit).fit(left), ProMP(**fit).fit(right), surface, surface_cov)
+
+
+# ------------------------------------------------------------------ scoring
+@dataclass(frozen=True)
+class Job:
+    """One towel rollout to score.
+
+    Attributes
+    ----------
+    left, right : numpy.ndarray, shape (N_t, 3) or None
+        Gripper paths [m]; None for the flat towel (no motion).
+    entropy : tuple of int
+        Seeds the towel and the camera (``SeedSequence(entropy)``).
+    keep_image : bool
+        Return the final colour image.
+    """
+
+    left: np.ndarray | None
+    right: np.ndarray | None
+    entropy: tuple[int, ...]
+    keep_image: bool = False
+
+
+@dataclass(frozen=True)
+class Score:
+    """The outcome of a :class:`Job`, small enough to send between processes.
+
+    Attributes
+    ----------
+    reward : float
+        Eq. (11), or the failure reward.
+    failure : str
+        Why the rollout failed (``""`` if it did not).
+    slipped : bool
+        The rollout was executed and a grip slipped (the towel was lost).
+    shape : FoldShape or None
+        Bounding rectangle and wrinkle indicator (None if the towel was not scored).
+    rgb : numpy.ndarray, shape (H, W, 3), uint8, or None
+        Final colour image (only if the job asked for it).
+    """
+
+    reward: float
+    failure: str = ""
+    slipped: bool = False
+    shape: FoldShape | None = None
+    rgb: np.ndarray | None = None
+
+
+_TASK: TowelTask | None = None
+
+
+def _init_worker() -> None:
+    global _TASK
+    _TASK = TowelTask()
+
+
+def score(job: Job, task: TowelTask | None = None) -> Score:
+    """Score a job with ``task`` (default: the worker process's task)."""
+    scorer = _TASK if task is None else task
+    if scorer is None:
+        raise ValueError("score needs a task outside a worker process")
+    rng = np.random.default_rng(np.random.SeedSequence(list(job.entropy)))
+    if job.left is None:
+        return Score(0.0, shape=scorer.flat_shape(rng))
+    out = scorer.evaluate(job.left, job.right, rng)
+    if not out.ok:
+        return Score(out.reward, out.failure)
+    assert out.fold is not None
+    return Score(out.reward, "", not bool(out.grasped.all()), scorer.measure(out.fold.rgb, out.fold.depth),
+                 out.fold.rgb if job.keep_image else None)
+
+
+@contextmanager
+def _scorer(workers: int, bar) -> Iterator[Callable[[Sequence[Job]], list[Score]]]:  # noqa: ANN001 - tqdm bar
+    """A function scoring jobs in order on ``workers`` processes (1: in this process), advancing ``bar``."""
+    if workers == 1:
+        task = TowelTask()
+
+        def serial(jobs: Sequence[Job]) -> list[Score]:
+            out = []
+            for job in jobs:
+                out.append(score(job, task))
+                bar.update()
+            return out
+
+        yield serial
+        return
+    with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init_worker) as pool:
+
+        def parallel(jobs: Sequence[Job]) -> list[Score]:
+            futures: list[Future[Score]] = [pool.submit(score, job) for job in jobs]
+            for _ in as_completed(futures):
+                bar.update()
+            return [f.result() for f in futures]
+
+        yield parallel
+
+
+# ------------------------------------------------------------------- study
+@dataclass
+class MethodResult:
+    """Learning curves of one method over all seeds.
+
+    Attributes
+    ----------
+    method : str
+    rollout : numpy.ndarray, shape (updates + 1, seeds, rollouts)
+        Reward of every rollout, iteration ``k`` drawn after ``k`` updates.
+    slipped, failed : numpy.ndarray, shape (updates + 1, seeds, rollouts), bool
+        The rollout lost the towel (a grip slipped) / was not executed.
+    policy : numpy.ndarray, shape (updates + 1, seeds)
+        Reward of the mean policy after ``k`` updates.
+    policy_shape : numpy.ndarray, shape (updates + 1, seeds, 3)
+        Its towel's bounding rectangle sides ``a``, ``b`` [m] and wrinkle
+        indicator (NaN if not scored).
+    images : dict of int to numpy.ndarray, shape (H, W, 3)
+        Colour image of run 0's mean-policy fold at the :attr:`Config.strip_at` iterations.
+    n_params : int
+        Dimension of the searched parameter vector.
+    """
+
+    method: str
+    rollout: np.ndarray
+    slipped: np.ndarray
+    failed: np.ndarray
+    policy: np.ndarray
+    policy_shape: np.ndarray
+    images: dict[int, np.ndarray] = field(default_factory=dict)
+    n_params: int = 0
+
+
+@dataclass(frozen=True)
+class StudyResult:
+    """Everything a study measured.
+
+    Attributes
+    ----------
+    config : Config
+    methods : dict of str to MethodResult
+        In the order of :data:`METHODS`.
+    flat : list of FoldShape
+        The flat, unfolded towel seen by each run's camera (length seeds).
+    reference : Score
+        The scripted ideal fold (``reference_fold_path``).
+    seconds : float
+        Wall time of the study [s].
+    """
+
+    config: Config
+    methods: dict[str, MethodResult]
+    flat: list[FoldShape]
+    reference: Score
+    seconds: float
+
+
+def _shape_row(s: Score) -> list[float]:
+    return [np.nan] * 3 if s.shape is None else [s.shape.a, s.shape.b, s.shape.slope]
+
+
+def run_study(config: Config, workers: int = 2, progress: bool = True) -> StudyResult:
+    """Learn the towel fold with DL and RSL for every seed; score on ``workers`` processes.
+
+    Returns
+    -------
+    StudyResult
+        Identical for any ``workers`` (given ``config``).
+    """
+    n_workers = positive_int(workers, "workers")
+    from tqdm import tqdm
+
+    tic = time.perf_counter()
+    setup = build_setup(config)
+    b, r, u = config.seeds, config.rollouts, config.updates
+    strategies = {
+        m: make_strategy(m, setup.promp_left, setup.promp_right, setup.surface, setup.surface_cov,
+                         epsilon=config.epsilon, reuse=config.reuse, cov_share=config.cov_share,
+                         n_steps=towel_task.N_STEPS, n_runs=b)
+        for m in METHODS
+    }
+    rngs = {m: [_rng(config, LEARN_STREAM, STRATEGIES.index(m), i) for i in range(b)] for m in METHODS}
+    results = {
+        m: MethodResult(m, np.empty((u + 1, b, r)), np.zeros((u + 1, b, r), bool), np.zeros((u + 1, b, r), bool),
+                        np.empty((u + 1, b)), np.empty((u + 1, b, 3)), n_params=strategies[m].n_params)
+        for m in METHODS
+    }
+    bar = tqdm(total=config.n_scores, desc="table2", unit="rollout", disable=not progress, file=sys.stderr)
+    with _scorer(min(n_workers, config.n_scores), bar) as run_jobs:
+        extra = [Job(None, None, (config.seed, FLAT_STREAM, i)) for i in range(b)]
+        extra.append(Job(*reference_fold_path(towel_task.N_STEPS), (config.seed, REFERENCE_STREAM)))
+        for k in range(u + 1):
+            proposals = {m: s.propose_batch(r, rngs[m]) for m, s in strategies.items()}
+            jobs = list(extra) if k == 0 else []
+            for m, s in strategies.items():
+                mean_left, mean_right = s.mean_trajectories_batch()
+                p = proposals[m]
+                for i in range(b):
+                    jobs += [Job(p.left[i, j], p.right[i, j], (config.seed, SCORE_STREAM, i, k, j)) for j in range(r)]
+                    jobs.append(Job(mean_left[i], mean_right[i], (config.seed, SCORE_STREAM, i, k, r),
+                                    keep_image=i == 0 and k in config.strip_at))
+            scores = run_jobs(jobs)
+            if k == 0:
+                flat, reference = [s.shape for s in scores[:b]], scores[b]
+                scores = scores[b + 1:]
+            for n, m in enumerate(METHODS):
+                res = results[m]
+                block = scores[n * b * (r + 1):(n + 1) * b * (r + 1)]
+                for i in range(b):
+                    runs, mean = block[i * (r + 1):i * (r + 1) + r], block[i * (r + 1) + r]
+                    res.rollout[k, i] = [s.reward for s in runs]
+                    res.slipped[k, i] = [s.slipped for s in runs]
+                    res.failed[k, i] = [bool(s.failure) for s in runs]
+                    res.policy[k, i] = mean.reward
+                    res.policy_shape[k, i] = _shape_row(mean)
+                    if mean.rgb is not None:
+                        res.images[k] = mean.rgb
+                if k < u:
+                    strategies[m].update_batch(proposals[m], res.rollout[k])
+    bar.close()
+    return StudyResult(config, results, flat, reference, time.perf_counter() - tic)
+
+
+# ------------------------------------------------------------------ results
+def _std(values: np.ndarray) -> np.ndarray:
+    """Sample standard deviation over the seeds (last axis)."""
+    return np.std(values, axis=-1, ddof=1)
+
+
+def _summary(res: MethodResult, at: list[int]) -> dict:
+    means = res.rollout.mean(axis=2)  # (updates + 1, seeds): each iteration's mean rollout reward
+    return {
+        "at": at,
+        "mean": means[at].mean(axis=1).tolist(),
+        "std": _std(means[at]).tolist(),
+        "curve_mean": means.mean(axis=1).tolist(),
+        "curve_std": _std(means).tolist(),
+        "rollout_spread": res.rollout.std(axis=2, ddof=1).mean(axis=1).tolist(),
+        "policy_mean": res.policy.mean(axis=1).tolist(),
+        "policy_std": _std(res.policy).tolist(),
+        "slipped": res.slipped.mean(axis=(1, 2)).tolist(),
+        "failed": res.failed.mean(axis=(1, 2)).tolist(),
+        "final_policy": {name: res.policy_shape[-1, :, j].tolist() for j, name in enumerate(("a", "b", "slope"))},
+        "n_params": res.n_params,
+    }
+
+
+def _welch(a: np.ndarray, b: np.ndarray) -> float:
+    """One-sided Welch t-test p-value of "mean(a) > mean(b)" (NaN if both are constant)."""
+    return float(stats.ttest_ind(a, b, equal_var=False, alternative="greater").pvalue)
+
+
+def fold_check(shape: np.ndarray, flat_slope: np.ndarray, a_ref: float, b_ref: float) -> dict:
+    """Whether final mean policies fold the towel: sides near ``(A_r, B_r)`` and flat.
+
+    Parameters
+    ----------
+    shape : numpy.ndarray, shape (seeds, 3)
+        Sides ``a >= b`` [m] and wrinkle indicator of each run's final mean policy
+        (NaN: the towel was not scored).
+    flat_slope : numpy.ndarray, shape (seeds,)
+        Wrinkle indicator of the flat towel under each run's camera.
+    a_ref, b_ref : float
+        Reference sides [m].
+
+    Returns
+    -------
+    dict
+        ``side_error`` (seeds, 2): relative errors of ``a`` and ``b``;
+        ``slope_ratio`` (seeds,): wrinkle indicator over the flat towel's;
+        ``sides_ok``, ``flat_ok`` (seeds,) bool; ``holds``: every run passes both.
+    """
+    s = np.asarray(shape, dtype=float)
+    err = np.abs(s[:, :2] / [a_ref, b_ref] - 1.0)
+    ratio = s[:, 2] / np.asarray(flat_slope, dtype=float)
+    sides_ok = np.all(err <= SIDE_TOLERANCE, axis=1)  # NaN compares False
+    flat_ok = ratio <= FLAT_TOLERANCE
+    return {
+        "side_error": err.tolist(),
+        "slope_ratio": ratio.tolist(),
+        "sides_ok": sides_ok.tolist(),
+        "flat_ok": flat_ok.tolist(),
+        "holds": bool(np.all(sides_ok & flat_ok)),
+    }
+
+
+def evaluate_claims(result: StudyResult) -> dict:
+    """The paper's claims on the towel (Section V-B) checked on our study.
+
+    Returns
+    -------
+    dict
+        * ``start``, ``after_first_update``, ``end``: at iterations 0, 1 and
+          the last, ``difference`` = mean over the seeds of RSL's mean rollout
+          reward minus DL's (> 0: RSL ahead), ``p`` the one-sided Welch
+          p-value of "RSL better" over the seeds, and the same for the mean
+          policy (``policy_difference``, ``policy_p``). The paper: RSL behind
+          at START (-6.80 against -4.82), ahead from the first update on.
+        * ``rsl_ahead_after_first_update``, ``rsl_ahead_at_end``: whether the
+          two differences are > 0 (on the mean);
+        * ``spread``: per method, the within-iteration standard deviation of
+          the rollout rewards (mean over the seeds) at START and at the end;
+        * ``fold``: per method, :func:`fold_check` of the final mean policies;
+        * ``holds``: both "ahead" claims and both methods' folds hold.
+    """
+    dl, rsl = result.methods["DL"], result.methods["RSL"]
+
+    def compare(k: int) -> dict:
+        a, b = rsl.rollout[k].mean(axis=1), dl.rollout[k].mean(axis=1)
+        return {
+            "iteration": k,
+            "difference": float(a.mean() - b.mean()),
+            "p": _welch(a, b),
+            "policy_difference": float(rsl.policy[k].mean() - dl.policy[k].mean()),
+            "policy_p": _welch(rsl.policy[k], dl.policy[k]),
+        }
+
+    first, end = compare(1), compare(result.config.updates)
+    flat = np.array([f.slope for f in result.flat])
+    folds = {m: fold_check(r.policy_shape[-1], flat, A_REF, B_REF) for m, r in result.methods.items()}
+    ahead_first, ahead_end = first["difference"] > 0, end["difference"] > 0
+    return {
+        "start": compare(0),
+        "after_first_update": first,
+        "end": end,
+        "rsl_ahead_after_first_update": ahead_first,
+        "rsl_ahead_at_end": ahead_end,
+        "spread": {m: {"start": float(r.rollout[0].std(axis=1, ddof=1).mean()),
+                       "end": float(r.rollout[-1].std(axis=1, ddof=1).mean())} for m, r in result.methods.items()},
+        "fold": folds,
+        "holds": bool(ahead_first and ahead_end and all(f["holds"] for f in folds.values())),
+    }
+
+
+def build_json(result: StudyResult, claims: dict) -> dict:
+    """The ``table2.json`` document (DESIGN.md §6 schema, plus ``settings``, ``references`` and ``claims``)."""
+    config = result.config
+    ref = result.reference
+    return {
+        "protocol": {
+            "n_basis": config.n_basis,
+            "width": config.width,
+            "updates": config.updates,
+            "rollouts": config.rollouts,
+            "reuse": config.reuse,
+            "seeds": config.seeds,
+            "statistic": "mean ± sample std over the seeds of each iteration's mean rollout reward",
+        },
+        "settings": asdict(config),
+        "scenarios": {SCENARIO: {m: _summary(r, config.at) for m, r in result.methods.items()}},
+        "paper": {SCENARIO: load_paper_tables()["table2"][SCENARIO]},
+        "references": {
+            "a_ref": A_REF,
+            "b_ref": B_REF,
+            "flat_slope": [f.slope for f in result.flat],
+            "reference_fold": {"reward": ref.reward, "slipped": ref.slipped,
+                               **({} if ref.shape is None else asdict(ref.shape))},
+        },
+        "claims": claims,
+        "seconds": result.seconds,
+    }
+
+
+def _yes(flag: bool) -> str:
+    return "yes" if flag else "**no**"
+
+
+def build_markdown(doc: dict, total_seconds: float) -> str:
+    """``table2.md``: our table next to the paper's, diagnostics and the claims."""
+    proto, settings = doc["protocol"], doc["settings"]
+    methods = doc["scenarios"][SCENARIO]
+    paper = doc["paper"][SCENARIO]
+    at = next(iter(methods.values()))["at"]
+    header = ["method", "source"] + ["START" if a == 0 else f"{a} update{'s' if a > 1 else ''}" for a in at]
+    lines = [
+        "# Table II: reward while learning to fold a towel",
+        "",
+        f"`ours`: mean ± std over {proto['seeds']} seeds of each iteration's mean reward over its "
+        f"{proto['rollouts']} rollouts (eq. 11, 0 is best; iteration k: the policy after k updates). "
+        f"ProMPs M = {proto['n_basis']}, h = {proto['width']}, exploration variance {settings['exploration']:g} m²; "
+        f"{settings['demos']} demonstrations, estimated symmetry plane; {proto['updates']} updates × "
+        f"{proto['rollouts']} rollouts reusing the previous {proto['reuse']}; REPS epsilon = {settings['epsilon']}. "
+        "`paper`: Table II as printed (one real-robot run; its ± is the spread over the rollouts, comparable with "
+        "our *rollout spread* below, not with our ± over seeds).",
+        "",
+        "| " + " | ".join(header) + " |",
+        "|" + "---|" * len(header),
+    ]
+    for m, res in methods.items():
+        lines.append("| " + " | ".join([m, "ours"] + [_fmt(a, b) for a, b in zip(res["mean"], res["std"])]) + " |")
+        cells = [_fmt(a, b) for k, a, b in zip(paper[m]["at"], paper[m]["mean"], paper[m]["std"]) if k in at]
+        lines.append("| " + " | ".join([m, "paper"] + cells) + " |")
+    lines += [
+        "",
+        "## Per iteration (ours)",
+        "",
+        "| method | quantity | " + " | ".join(str(k) for k in range(len(next(iter(methods.values()))["curve_mean"]))) + " |",
+        "|---|---|" + "---|" * len(next(iter(methods.values()))["curve_mean"]),
+    ]
+    for m, res in methods.items():
+        lines.append(f"| {m} | mean policy | " + " | ".join(_fmt(a, b) for a, b in zip(res["policy_mean"], res["policy_std"])) + " |")
+        lines.append(f"| {m} | rollout spread | " + " | ".join(f"{v:.2f}" for v in res["rollout_spread"]) + " |")
+        lines.append(f"| {m} | grip slipped | " + " | ".join(f"{100 * v:.0f} %" for v in res["slipped"]) + " |")
+        lines.append(f"| {m} | failed (workspace, IK, limits) | " + " | ".join(f"{100 * v:.0f} %" for v in res["failed"]) + " |")
+    c = doc["claims"]
+    refs = doc["references"]
+    rf = refs["reference_fold"]
+    lines += [
+        "",
+        "*mean policy*: reward of the policy mean (no exploration), mean ± std over the seeds; *rollout spread*: "
+        "std over an iteration's rollouts, mean over the seeds; *grip slipped*: share of the rollouts that lost "
+        f"the towel; *failed*: not executed, reward {towel_task.FAILURE_REWARD:g}.",
+        "",
+        "## The paper's claims on our study",
+        "",
+        "| claim | RSL − DL, rollouts (p) | RSL − DL, mean policy (p) | holds |",
+        "|---|---|---|---|",
+        f"| START (paper: RSL behind) | {c['start']['difference']:+.2f} ({c['start']['p']:.2g}) | "
+        f"{c['start']['policy_difference']:+.2f} ({c['start']['policy_p']:.2g}) | — |",
+        f"| RSL ahead after the first update | {c['after_first_update']['difference']:+.2f} "
+        f"({c['after_first_update']['p']:.2g}) | {c['after_first_update']['policy_difference']:+.2f} "
+        f"({c['after_first_update']['policy_p']:.2g}) | {_yes(c['rsl_ahead_after_first_update'])} |",
+        f"| RSL ahead at the end | {c['end']['difference']:+.2f} ({c['end']['p']:.2g}) | "
+        f"{c['end']['policy_difference']:+.2f} ({c['end']['policy_p']:.2g}) | {_yes(c['rsl_ahead_at_end'])} |",
+        "",
+        "*p*: one-sided Welch t-test of \"RSL better than DL\" over the seeds.",
+        "",
+        f"Rollout spread START → end: " + "; ".join(f"{m} {v['start']:.2f} → {v['end']:.2f}" for m, v in c["spread"].items()) + ".",
+        "",
+        f"The learned fold (final mean policy, every seed): bounding rectangle within {100 * SIDE_TOLERANCE:.0f} % of "
+        f"A_r × B_r = {100 * refs['a_ref']:.1f} × {100 * refs['b_ref']:.1f} cm and wrinkle indicator at most "
+        f"{FLAT_TOLERANCE} × the flat towel's (flat towel {np.mean(refs['flat_slope']):.3f}; the scripted ideal fold "
+        f"{rf.get('slope', float('nan')):.3f}, reward {rf['reward']:.2f}).",
+        "",
+        "| method | seed | A × B [cm] | side errors | wrinkle / flat | fold |",
+        "|---|---|---|---|---|---|",
+    ]
+    for m, res in methods.items():
+        fold, final = c["fold"][m], res["final_policy"]
+        for i, (a, b) in enumerate(zip(final["a"], final["b"])):
+            err = fold["side_error"][i]
+            lines.append(f"| {m} | {i} | {100 * a:.1f} × {100 * b:.1f} | {100 * err[0]:.0f} %, {100 * err[1]:.0f} % | "
+                         f"{fold['slope_ratio'][i]:.2f} | {_yes(fold['sides_ok'][i] and fold['flat_ok'][i])} |")
+    lines += [
+        "",
+        f"All claims hold: {_yes(c['holds'])}.",
+        "",
+        "Plots: `rewards_towel_fold.png` (Fig. 9 style: −R on a log scale, mean and 95 % CI of the mean over the "
+        "seeds, the band's lower edge clipped at 1 % of the mean; left the mean rollout reward with the paper's "
+        "Table II, right the mean policy's), `towel_strip_<method>.png` (roof-camera colour image of run 0's "
+        "mean-policy fold at START, after the first update and at the end).",
+        "",
+        f"Total wall time: {total_seconds:.1f} s.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+# -------------------------------------------------------------------- plots
+def _plot_rewards(ax, result: StudyResult, policy: bool, paper: dict | None) -> None:  # noqa: ANN001 - matplotlib axes
+    """Fig. 9 style: −R (log scale) per iteration, mean and 95 % CI of the mean over the seeds.
+
+    ``policy`` selects the mean-policy reward instead of the mean rollout
+    reward; ``paper`` (Table II) adds its values with their ± as dots.
+    """
+    for m, res in result.methods.items():
+        values = res.policy if policy else res.rollout.mean(axis=2)  # (iterations, seeds)
+        cost, ci = -values.mean(axis=1), _ci95(values)
+        x = np.arange(cost.size)
+        ax.plot(x, cost, "o-", ms=3, color=COLORS[m], label=f"{m} ({res.n_params} params)")
+        # On the log axis the band's lower edge is clipped at 1 % of the mean.
+        ax.fill_between(x, np.maximum(cost - ci, 0.01 * cost), cost + ci, color=COLORS[m], alpha=0.25, lw=0)
+        if paper is not None:
+            p = paper[m]
+            ax.errorbar(np.asarray(p["at"]) + 0.05, -np.asarray(p["mean"]), yerr=p["std"], fmt="s", ms=3, capsize=2,
+                        color=COLORS[m], alpha=0.6, label=f"{m} paper (± std over rollouts)")
+    ax.set_yscale("log")
+    ax.set_xlabel("policy updates")
+    ax.set_ylabel("−R (log scale)")
+    ax.set_title(("mean-policy reward" if policy else "mean rollout reward") + f", {result.config.seeds} seeds", fontsize=10)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+
+
+def _strip(path: Path, method: str, res: MethodResult, strip_at: Sequence[int]) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from symlearn_ros.perception.towel_reward import segment_towel
+
+    frames = [res.images[k] for k in strip_at]
+    towel = np.any([segment_towel(rgb) for rgb in frames], axis=0)
+    rows, cols = np.flatnonzero(towel.any(axis=1)), np.flatnonzero(towel.any(axis=0))
+    crop = np.s_[max(rows[0] - 30, 0):rows[-1] + 30, max(cols[0] - 30, 0):cols[-1] + 30]
+    fig, axes = plt.subplots(1, len(frames), figsize=(3.6 * len(frames), 3.8))
+    for ax, rgb, k in zip(axes, frames, strip_at):
+        a, b, slope = res.policy_shape[k, 0]
+        when = "START" if k == 0 else f"after {k} update{'s' if k > 1 else ''}"
+        ax.imshow(rgb[crop])
+        ax.set_title(f"{when}: R = {res.policy[k, 0]:.2f}\n{100 * a:.1f} × {100 * b:.1f} cm, wrinkle {slope:.3f}", fontsize=9)
+        ax.set_xticks([])
+        ax.set_yticks([])
+    fig.suptitle(f"{method}: mean policy of run 0, roof camera (A_r × B_r = {100 * A_REF:.0f} × {100 * B_REF:.0f} cm)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def write_plots(out: Path, result: StudyResult) -> list[Path]:
+    """Reward curves (Fig. 9 style) and the towel image strips as PNG files."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    paper = load_paper_tables()["table2"][SCENARIO]
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
+    _plot_rewards(axes[0], result, False, paper)
+    _plot_rewards(axes[1], result, True, None)
+    axes[1].yaxis.set_tick_params(labelleft=True)
+    fig.suptitle("Towel fold (Table II / Fig. 9): 95 % CI of the mean over the seeds", fontsize=10)
+    fig.tight_layout()
+    path = out / f"rewards_{SCENARIO}.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return [path] + [_strip(out / f"towel_strip_{m}.png", m, r, result.config.strip_at) for m, r in result.methods.items()]
+
+
+# ---------------------------------------------------------------------- CLI
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``symlearn experiment table2``."""
+    parser.add_argument("--seeds", type=int, default=5, help="independent runs per method (default 5)")
+    parser.add_argument("--updates", type=int, default=towel_task.UPDATES, help=f"REPS updates per run (default {towel_task.UPDATES})")
+    parser.add_argument("--rollouts", type=int, default=towel_task.ROLLOUTS, help=f"rollouts per update (default {towel_task.ROLLOUTS})")
+    parser.add_argument("--reuse", type=int, default=towel_task.REUSE, help=f"rollouts of the previous update reused (default {towel_task.REUSE})")
+    parser.add_argument("--out", type=Path, required=True, help="output folder")
+    parser.add_argument("--workers", type=int, default=2, help="worker processes scoring the rollouts (default 2)")
+    parser.add_argument("--epsilon", type=float, default=towel_task.EPSILON, help=f"REPS KL bound per update (default {towel_task.EPSILON})")
+    parser.add_argument("--cov-share", type=float, default=DEFAULT_COV_SHARE, help=f"share of epsilon for the covariance (default {DEFAULT_COV_SHARE})")
+    parser.add_argument("--demos", type=int, default=5, help="teacher demonstrations (default 5)")
+    parser.add_argument("--exploration", type=float, default=towel_task.EXPLORATION,
+                        help=f"variance added to the ProMP weight covariance [m^2] (default {towel_task.EXPLORATION:g})")
+    parser.add_argument("--seed", type=int, default=0, help="root seed of all random streams (default 0)")
+    parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots and image strips")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def config_from_args(args: argparse.Namespace) -> Config:
+    """The :class:`Config` of parsed arguments."""
+    return Config(
+        seeds=args.seeds,
+        updates=args.updates,
+        rollouts=args.rollouts,
+        reuse=args.reuse,
+        epsilon=args.epsilon,
+        cov_share=args.cov_share,
+        demos=args.demos,
+        exploration=args.exploration,
+        seed=args.seed,
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the study of parsed arguments and write the outputs; 0 on success, 2 on bad options."""
+    try:
+        config = config_from_args(args)
+        positive_int(args.workers, "workers")
+    except ValueError as exc:
+        print(f"symlearn experiment table2: {exc}", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    tic = time.perf_counter()
+    result = run_study(config, workers=args.workers, progress=not args.quiet)
+    doc = build_json(result, evaluate_claims(result))
+    (out / "table2.json").write_text(json.dumps(doc, indent=1), encoding="utf-8")
+    if not args.no_plots:
+        write_plots(out, result)
+    total = time.perf_counter() - tic
+    (out / "table2.md").write_text(build_markdown(doc, total), encoding="utf-8")
+    print(f"table2: {len(METHODS)} methods × {config.seeds} seeds, {config.n_scores} rollouts scored in "
+          f"{result.seconds:.1f} s (with outputs {total:.1f} s); results in {out}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m symlearn_ros.experiments.table2``."""
+    parser = argparse.ArgumentParser(prog="python -m symlearn_ros.experiments.table2", description=__doc__.splitlines()[0])
+    add_arguments(parser)
+    return run(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

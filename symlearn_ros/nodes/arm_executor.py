@@ -1,0 +1,226 @@
+"""arm_executor: IK and computed-torque execution of one arm's Cartesian rollouts.
+
+Run once per arm, in namespace ``left`` or ``right`` (ROS names
+``/left/arm_executor`` and ``/right/arm_executor``). Action
+``~/execute_rollout`` (symlearn_msgs/ExecuteRollout) takes a
+CartesianRollout: end-effector positions every ``dt`` from a common start
+time on sim time. The executor solves IK (damped least squares, position
+first, gripper orientation held to the given one, joint limits), approaches
+the first point so that it arrives exactly at the start time, and tracks the
+joint reference with computed-torque control
+``τ = M(q)(q̈_ref + K_d ė + K_p e) + h(q, q̇)`` on every ``/joint_states``
+message, publishing ``/<arm>_effort_controller/commands``. Between rollouts
+it holds the arm where it is. The result reports the executed path, the
+tracking error and the commanded joint accelerations; a point the arm cannot
+reach or a reference above the joint limits is a failed result with the
+reason, and the arm keeps holding.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+from geometry_msgs.msg import Point
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.node import Node
+from scipy.spatial.transform import Rotation
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool, Float64MultiArray
+from symlearn_msgs.action import ExecuteRollout
+
+from symlearn_ros.nodes.common import CONTROL_QOS, Param, declare_parameters, points_to_array, run_node, time_to_sec
+from symlearn_ros.nodes.rt_loop import FastTake
+from symlearn_ros.robot.model import ARMS, DualArmModel, find_robot_dir
+from symlearn_ros.robot.rollout_execution import ArmRolloutExecutor
+
+PARAMS = [
+    Param("arm", "", "left or right (default: the node's namespace)"),
+    Param("robot_dir", "", "folder with baxter_dual_arm.urdf/.yaml (default: installed share/symlearn_ros/urdf)"),
+    Param("ik_tolerance", 0.001, "largest accepted IK position error [m]"),
+    Param("feedback_rate", 10.0, "action feedback rate [Hz, wall time]"),
+    Param("state_timeout", 5.0, "wall seconds without /joint_states after which a rollout is aborted"),
+    Param("max_points", 10000, "largest accepted number of points in a rollout"),
+]
+
+
+class ArmExecutor(Node):
+    """One arm's executor (see module docstring)."""
+
+    def __init__(self) -> None:
+        super().__init__("arm_executor")
+        p = declare_parameters(self, PARAMS)
+        arm = p["arm"] or self.get_namespace().strip("/")
+        if arm not in ARMS:
+            raise ValueError(f"arm must be 'left' or 'right' (parameter arm or namespace), got {arm!r}")
+        self.arm, self.p = arm, p
+        self.model = DualArmModel(find_robot_dir(p["robot_dir"] or None))
+        self.executor_core = ArmRolloutExecutor(self.model, arm, p["ik_tolerance"])
+        _, home_rotation = self.model.fk(arm, self.model.config(arm).home)
+        self.home_rotation = home_rotation
+        self.joint_names = list(self.model.config(arm).joint_names)
+        self.lock = threading.Lock()
+        self.finished = threading.Event()
+        self.state: tuple[float, np.ndarray, np.ndarray] | None = None
+        self.state_wall = 0.0
+        self._index: np.ndarray | None = None
+        self._names_seen: tuple[str, ...] = ()
+
+        self.group = ReentrantCallbackGroup()
+        self.pub_gripper = self.create_publisher(Bool, f"/{arm}/gripper_command", 10)
+        self._server = ActionServer(
+            self,
+            ExecuteRollout,
+            "~/execute_rollout",
+            self._execute,
+            goal_callback=self._check_goal,
+            cancel_callback=lambda _g: CancelResponse.ACCEPT,
+            callback_group=self.group,
+        )
+        # Control path on a hidden node that no executor spins (see rt_loop).
+        self.rt_node = Node("_arm_executor_rt", namespace=self.get_namespace(), context=self.context)
+        self.sub_state = self.rt_node.create_subscription(JointState, "/joint_states", lambda _m: None, CONTROL_QOS)
+        self.pub_effort = self.rt_node.create_publisher(Float64MultiArray, f"/{arm}_effort_controller/commands", CONTROL_QOS)
+        self.fast = FastTake(self.rt_node, [self.sub_state])
+        self.running = True
+        self.thread = threading.Thread(target=self._loop, name="control_loop", daemon=True)
+        self.thread.start()
+        self.get_logger().info(f"{arm} arm executor ready: computed-torque control on /joint_states")
+
+    # ---------------------------------------------------------------- loop
+    def _arm_state(self, msg: JointState) -> tuple[np.ndarray, np.ndarray] | None:
+        names = tuple(msg.name)
+        if names != self._names_seen:
+            self._names_seen = names
+            try:
+                self._index = np.array([names.index(n) for n in self.joint_names])
+            except ValueError:
+                self._index = None
+                missing = [n for n in self.joint_names if n not in names]
+                self.get_logger().error(f"/joint_states does not carry the {self.arm} arm's joints {missing}: not controlling")
+        if self._index is None:
+            return None
+        pos, vel = np.asarray(msg.position), np.asarray(msg.velocity)
+        if pos.size != len(names) or vel.size != len(names):
+            self.get_logger().error("/joint_states with position/velocity of the wrong length: ignored", throttle_duration_sec=5.0)
+            return None
+        q, dq = pos[self._index], vel[self._index]
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
+            self.get_logger().error("/joint_states with NaN/inf: ignored", throttle_duration_sec=5.0)
+            return None
+        return q, dq
+
+    def _loop(self) -> None:
+        try:
+            self._run_loop()
+        except Exception:  # noqa: BLE001 - a shutdown invalidates the context under the loop
+            if self.context.ok() and self.running:
+                raise
+
+    def _run_loop(self) -> None:
+        out = Float64MultiArray()
+        while self.running:
+            for _, msg in self.fast.take(0.1):
+                state = self._arm_state(msg)
+                if state is None:
+                    continue
+                t = time_to_sec(msg.header.stamp)
+                with self.lock:
+                    tau = self.executor_core.command(t, *state)
+                    self.state = (t, state[0], state[1])
+                    self.state_wall = time.monotonic()
+                    if self.executor_core.done:
+                        self.finished.set()
+                out.data = tau.tolist()
+                self.pub_effort.publish(out)
+
+    # -------------------------------------------------------------- action
+    def _check_goal(self, goal: ExecuteRollout.Goal) -> GoalResponse:
+        r = goal.rollout
+        if r.arm and r.arm != self.arm:
+            self.get_logger().warning(f"rejected rollout {r.rollout_id!r} for arm {r.arm!r}: this is the {self.arm} executor")
+            return GoalResponse.REJECT
+        if self.executor_core.active:
+            self.get_logger().warning(f"rejected rollout {r.rollout_id!r}: rollout still running")
+            return GoalResponse.REJECT
+        return GoalResponse.ACCEPT
+
+    def _fail(self, goal_handle, result: ExecuteRollout.Result, message: str) -> ExecuteRollout.Result:
+        result.result.success = False
+        result.result.message = message
+        self.get_logger().warning(f"rollout {result.result.rollout_id!r}: {message}")
+        goal_handle.abort()
+        return result
+
+    def _execute(self, goal_handle) -> ExecuteRollout.Result:
+        r = goal_handle.request.rollout
+        result = ExecuteRollout.Result()
+        result.result.rollout_id, result.result.arm, result.result.dt = r.rollout_id, self.arm, r.dt
+        result.result.start_time = r.start_time
+        if not 2 <= len(r.positions) <= self.p["max_points"]:
+            return self._fail(goal_handle, result, f"a rollout needs 2 to {self.p['max_points']} points, got {len(r.positions)}")
+        if self.state is None:
+            return self._fail(goal_handle, result, "no /joint_states received yet")
+        quat = np.array([r.orientation.x, r.orientation.y, r.orientation.z, r.orientation.w])
+        try:
+            if r.use_orientation and not (np.all(np.isfinite(quat)) and abs(np.linalg.norm(quat) - 1.0) < 1e-3):
+                raise ValueError(f"orientation must be a unit quaternion, got {quat.tolist()}")
+            rotation = Rotation.from_quat(quat).as_matrix() if r.use_orientation else self.home_rotation
+            with self.lock:
+                t_now, q_now, _ = self.state
+                self.finished.clear()
+                self.executor_core.start(points_to_array(r.positions), r.dt, time_to_sec(r.start_time), t_now, q_now, rotation)
+        except ValueError as exc:
+            return self._fail(goal_handle, result, str(exc))
+        feedback = ExecuteRollout.Feedback()
+        period = 1.0 / max(self.p["feedback_rate"], 0.1)
+        while not self.finished.wait(period):
+            if goal_handle.is_cancel_requested or not self.running:
+                with self.lock:
+                    self.executor_core.cancel()
+                goal_handle.canceled()
+                result.result.message = "canceled"
+                return result
+            if time.monotonic() - self.state_wall > self.p["state_timeout"]:
+                with self.lock:
+                    self.executor_core.cancel()
+                return self._fail(goal_handle, result, f"no /joint_states for {self.p['state_timeout']} s: rollout aborted")
+            with self.lock:
+                t = self.state[0]
+                feedback.progress = self.executor_core.progress(t)
+            goal_handle.publish_feedback(feedback)
+        with self.lock:
+            outcome = self.executor_core.outcome()
+        if r.release_at_end:
+            self.pub_gripper.publish(Bool(data=True))
+        res = result.result
+        res.success, res.message = True, "done"
+        res.executed_positions = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in outcome.executed]
+        res.rms_tracking_error, res.max_tracking_error = outcome.rms_error, outcome.max_error
+        res.n_joints = 7
+        res.joint_accelerations = outcome.joint_accelerations.reshape(-1).tolist()
+        res.joint_positions = outcome.joint_positions.reshape(-1).tolist()
+        res.header.stamp = r.start_time
+        goal_handle.succeed()
+        self.get_logger().info(
+            f"rollout {r.rollout_id!r} done: RMS tracking error {outcome.rms_error * 1e3:.2f} mm (max {outcome.max_error * 1e3:.2f} mm)"
+        )
+        return result
+
+    def close(self) -> None:
+        """Stop the control thread."""
+        self.running = False
+        self.thread.join(timeout=5.0)
+        self._server.destroy()
+        self.rt_node.destroy_node()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point (``ros2 run symlearn_ros arm_executor --ros-args -r __ns:=/left``)."""
+    return run_node(ArmExecutor, "arm_executor", __doc__, PARAMS, argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

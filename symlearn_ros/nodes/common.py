@@ -1,0 +1,128 @@
+"""Shared pieces of the rclpy nodes: parameters, conversions, QoS, main().
+
+Each node module declares its parameters as a list of :class:`Param` (name,
+default, description) so that ``--help`` can print them without starting
+ROS, and calls :func:`run_node` from its ``main``, which handles
+``--ros-args``, a ``MultiThreadedExecutor`` and a clean shutdown on Ctrl-C /
+SIGTERM.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Point
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+#: Control path (joint states, effort commands): reliable, ordered, small queue.
+CONTROL_QOS = QoSProfile(depth=20, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+#: Latched topics (robot description, demo markers): late joiners get the last message.
+LATCHED_QOS = QoSProfile(
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    history=HistoryPolicy.KEEP_LAST,
+)
+#: Camera streams: keep only the newest frames.
+IMAGE_QOS = QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+
+
+@dataclass(frozen=True)
+class Param:
+    """A node parameter: name, default value and a description for users."""
+
+    name: str
+    default: Any
+    description: str
+    read_only: bool = False
+
+
+def declare_parameters(node: Node, params: Sequence[Param]) -> dict[str, Any]:
+    """Declare ``params`` on ``node`` with descriptions; return their values."""
+    values = {}
+    for p in params:
+        desc = ParameterDescriptor(description=p.description, read_only=p.read_only)
+        values[p.name] = node.declare_parameter(p.name, p.default, desc).value
+    return values
+
+
+def print_help(name: str, doc: str, params: Sequence[Param]) -> None:
+    """Print what ``--help`` shows: the node's purpose and its parameters."""
+    print(f"{name}: {doc.strip().splitlines()[0]}")
+    print(f"\nusage: ros2 run symlearn_ros {name} [--ros-args -p NAME:=VALUE ...]\n\nparameters:")
+    for p in params:
+        print(f"  {p.name} (default {p.default!r}): {p.description}")
+
+
+def run_node(factory: Callable[[], Node], name: str, doc: str, params: Sequence[Param], argv: Sequence[str] | None = None) -> int:
+    """Run a node until Ctrl-C/SIGTERM with a multi-threaded executor.
+
+    Parameters
+    ----------
+    factory : callable
+        Builds the node (called after ``rclpy.init``).
+    name, doc, params
+        Used for ``--help``.
+    argv : sequence of str, optional
+        Command line (default ``sys.argv``); ROS arguments after ``--ros-args``.
+
+    Returns
+    -------
+    int
+        Process exit code.
+    """
+    args = list(sys.argv if argv is None else argv)
+    user_args = args[1 : args.index("--ros-args")] if "--ros-args" in args else args[1:]
+    if "-h" in user_args or "--help" in user_args:
+        print_help(name, doc, params)
+        return 0
+    rclpy.init(args=args)
+    # SIGTERM (from `symlearn up` or a supervisor) shuts down like Ctrl-C.
+    signal.signal(signal.SIGTERM, lambda *_: rclpy.try_shutdown())
+    node = None
+    try:
+        node = factory()
+        executor = MultiThreadedExecutor(num_threads=4)
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            close = getattr(node, "close", None)
+            if close is not None:
+                close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+def points_to_array(points: Sequence[Point]) -> np.ndarray:
+    """geometry_msgs/Point list → array (N, 3) [m]."""
+    return np.array([(p.x, p.y, p.z) for p in points], dtype=float).reshape(-1, 3)
+
+
+def array_to_points(arr: np.ndarray) -> list[Point]:
+    """Array (N, 3) [m] → geometry_msgs/Point list."""
+    return [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in np.asarray(arr, dtype=float).reshape(-1, 3)]
+
+
+def time_to_sec(t: Time) -> float:
+    """builtin_interfaces/Time → seconds."""
+    return t.sec + t.nanosec * 1e-9
+
+
+def sec_to_time(seconds: float) -> Time:
+    """Seconds (>= 0) → builtin_interfaces/Time, rounded to the nanosecond."""
+    ns = int(round(seconds * 1e9))
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)

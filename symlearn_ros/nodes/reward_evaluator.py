@@ -1,0 +1,195 @@
+"""reward_evaluator: scores rollouts from the arms' results and the Kinect topics.
+
+Service ``~/evaluate`` (symlearn_msgs/EvaluateRollout) takes the task and both
+arms' RolloutResults and returns the RolloutReward (also published on
+``~/rewards``):
+
+* path tasks (``path_plane``, ``path_sphere``, ``path_cylinder``, ``valve``):
+  eq. (10) on the *executed* end-effector paths, R = -100 Σ_t ‖x_ref - m_t‖²
+  (valve: both grips against their rim paths);
+* ``towel_fold``: R = R_acc + R_shape + R_wrinkle (eqs. 11-12) from the first
+  colour + depth frame of ``/camera/color/image_raw`` and
+  ``/camera/depth/image_raw`` (REP 118, metres) stamped at least
+  ``settle_time`` after the rollout ended, and the commanded joint
+  accelerations of both arms. The frames before and after are saved as PNG
+  under ``<data_dir>/rollouts/``.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from pathlib import Path
+
+import cv2
+import numpy as np
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.node import Node
+from sensor_msgs.msg import CameraInfo, Image
+from symlearn_msgs.msg import RolloutResult, RolloutReward
+from symlearn_msgs.srv import EvaluateRollout
+
+from symlearn_ros.experiments.path_tasks import make_path_task, perturb_surface
+from symlearn_ros.nodes.common import IMAGE_QOS, Param, declare_parameters, points_to_array, run_node, time_to_sec
+from symlearn_ros.perception.towel_reward import towel_reward
+from symlearn_ros.storage import confined_path, safe_name
+from symlearn_ros.tasks import check_task
+
+PARAMS = [
+    Param("data_dir", "symlearn_data", "data directory; rollout images go to <data_dir>/rollouts"),
+    Param("settle_time", 1.0, "towel: sim seconds after the rollout's end before the scoring frame"),
+    Param("image_timeout", 60.0, "towel: wall seconds to wait for the scoring frame"),
+    Param("save_images", True, "towel: save the before/after colour frames of every rollout"),
+    Param("true_surface_seed", -1, "path tasks: -1 scores against the task's design surface; >= 0 against its perturbation with this seed (the 'unknown' case)"),
+]
+
+#: Colour thumbnails kept for "before" images (one per frame, ~12 s at 5 Hz).
+THUMBNAILS = 60
+
+
+def _image_array(msg: Image) -> np.ndarray:
+    """sensor_msgs/Image (rgb8 or 32FC1) → array (H, W, 3) uint8 or (H, W) float32."""
+    if msg.encoding == "rgb8":
+        return np.frombuffer(msg.data, dtype=np.uint8).reshape(msg.height, msg.step)[:, : 3 * msg.width].reshape(msg.height, msg.width, 3)
+    if msg.encoding == "32FC1":
+        row = np.frombuffer(msg.data, dtype=np.float32).reshape(msg.height, msg.step // 4)
+        return row[:, : msg.width]
+    raise ValueError(f"unsupported image encoding {msg.encoding!r} (need rgb8 / 32FC1)")
+
+
+class RewardEvaluator(Node):
+    """Reward evaluator (see module docstring)."""
+
+    def __init__(self) -> None:
+        super().__init__("reward_evaluator")
+        self.p = declare_parameters(self, PARAMS)
+        self.rollout_dir = Path(self.p["data_dir"]) / "rollouts"
+        self.lock = threading.Lock()
+        self.frames: deque[tuple[float, np.ndarray, np.ndarray]] = deque(maxlen=4)
+        self.thumbnails: deque[tuple[float, np.ndarray]] = deque(maxlen=THUMBNAILS)
+        self.pending_color: dict[float, np.ndarray] = {}
+        self.K: np.ndarray | None = None
+        self.tasks = {}
+        image_group = MutuallyExclusiveCallbackGroup()
+        self.create_subscription(Image, "/camera/color/image_raw", self._on_color, IMAGE_QOS, callback_group=image_group)
+        self.create_subscription(Image, "/camera/depth/image_raw", self._on_depth, IMAGE_QOS, callback_group=image_group)
+        self.create_subscription(CameraInfo, "/camera/depth/camera_info", self._on_info, IMAGE_QOS, callback_group=image_group)
+        self.pub_reward = self.create_publisher(RolloutReward, "~/rewards", 10)
+        self.create_service(EvaluateRollout, "~/evaluate", self._on_evaluate, callback_group=ReentrantCallbackGroup())
+        self.get_logger().info("reward evaluator ready")
+
+    # ------------------------------------------------------------ camera
+    def _on_info(self, msg: CameraInfo) -> None:
+        self.K = np.array(msg.k, dtype=float).reshape(3, 3)
+
+    def _on_color(self, msg: Image) -> None:
+        t = time_to_sec(msg.header.stamp)
+        try:
+            rgb = _image_array(msg).copy()
+        except ValueError as exc:
+            self.get_logger().error(str(exc), throttle_duration_sec=10.0)
+            return
+        with self.lock:
+            self.pending_color[t] = rgb
+            self.thumbnails.append((t, cv2.resize(rgb, (rgb.shape[1] // 2, rgb.shape[0] // 2), interpolation=cv2.INTER_AREA)))
+            for old in [k for k in self.pending_color if k < t - 2.0]:
+                del self.pending_color[old]
+
+    def _on_depth(self, msg: Image) -> None:
+        t = time_to_sec(msg.header.stamp)
+        try:
+            depth = _image_array(msg).copy()
+        except ValueError as exc:
+            self.get_logger().error(str(exc), throttle_duration_sec=10.0)
+            return
+        with self.lock:
+            rgb = self.pending_color.pop(t, None)
+            if rgb is not None:
+                self.frames.append((t, rgb, depth))
+
+    def _frame_after(self, t: float) -> tuple[float, np.ndarray, np.ndarray]:
+        deadline = time.monotonic() + self.p["image_timeout"]
+        while time.monotonic() < deadline:
+            with self.lock:
+                for frame in self.frames:
+                    if frame[0] >= t:
+                        return frame
+            time.sleep(0.02)
+        raise TimeoutError(f"no camera frame stamped after t = {t:.2f} s within {self.p['image_timeout']} s (is the towel scene loaded?)")
+
+    def _thumbnail_before(self, t: float) -> np.ndarray | None:
+        with self.lock:
+            before = [img for stamp, img in self.thumbnails if stamp <= t]
+        return before[-1] if before else None
+
+    # ----------------------------------------------------------- scoring
+    def _path_task(self, name: str):
+        if name not in self.tasks:
+            task = make_path_task(name)
+            seed = self.p["true_surface_seed"]
+            if seed >= 0:
+                task = task.with_surface(perturb_surface(task.surface, task.anchor, np.random.default_rng(seed)))
+            self.tasks[name] = task
+        return self.tasks[name]
+
+    def _score_path(self, task_name: str, left: RolloutResult, right: RolloutResult) -> tuple[float, list[str], list[float]]:
+        task = self._path_task(task_name)
+        xl, xr = points_to_array(left.executed_positions), points_to_array(right.executed_positions)
+        if xl.shape != (task.n_steps, 3) or xr.shape != (task.n_steps, 3):
+            raise ValueError(f"{task_name} needs {task.n_steps} executed positions per arm, got {len(xl)} and {len(xr)}")
+        value = float(task.reward(xl, xr))
+        return value, [task.objective], [value]
+
+    def _score_towel(self, left: RolloutResult, right: RolloutResult, rollout_id: str) -> tuple[float, list[str], list[float]]:
+        n = len(left.joint_accelerations) // 7
+        if n == 0 or len(right.joint_accelerations) != 7 * n:
+            raise ValueError("towel_fold needs the joint accelerations of both arms, with the same number of samples")
+        acc = np.hstack([np.reshape(left.joint_accelerations, (n, 7)), np.reshape(right.joint_accelerations, (n, 7))])
+        start = time_to_sec(left.start_time)
+        end = start + (n - 1) * left.dt
+        stamp, rgb, depth = self._frame_after(end + self.p["settle_time"])
+        if self.K is None:
+            raise ValueError("no /camera/depth/camera_info received")
+        total, terms = towel_reward(rgb, depth, self.K, acc)
+        if self.p["save_images"]:
+            self.rollout_dir.mkdir(parents=True, exist_ok=True)
+            before = self._thumbnail_before(start)
+            if before is not None:
+                cv2.imwrite(str(confined_path(self.rollout_dir, f"{rollout_id}_before.png")), cv2.cvtColor(before, cv2.COLOR_RGB2BGR))
+            cv2.imwrite(str(confined_path(self.rollout_dir, f"{rollout_id}_after.png")), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+        names = list(terms)
+        return float(total), names, [float(terms[k]) for k in names]
+
+    def _on_evaluate(self, request: EvaluateRollout.Request, response: EvaluateRollout.Response) -> EvaluateRollout.Response:
+        r = response.reward
+        r.rollout_id, r.task = request.left.rollout_id, request.task
+        r.header.stamp = request.left.start_time
+        try:
+            task = check_task(request.task)
+            safe_name(r.rollout_id, "rollout_id")
+            if request.right.rollout_id != r.rollout_id:
+                raise ValueError(f"left and right results belong to different rollouts ({r.rollout_id!r} vs {request.right.rollout_id!r})")
+            if not (request.left.success and request.right.success):
+                raise ValueError(f"the rollout failed: left: {request.left.message or 'ok'}; right: {request.right.message or 'ok'}")
+            if task == "towel_fold":
+                r.reward, r.term_names, r.term_values = self._score_towel(request.left, request.right, r.rollout_id)
+            else:
+                r.reward, r.term_names, r.term_values = self._score_path(task, request.left, request.right)
+            if not np.isfinite(r.reward):
+                raise ValueError(f"the reward is not finite ({r.reward})")
+            r.success, r.message = True, "ok"
+        except (ValueError, TimeoutError) as exc:
+            r.success, r.message, r.reward = False, str(exc), float("nan")
+            self.get_logger().warning(f"rollout {r.rollout_id!r} not scored: {exc}")
+        self.pub_reward.publish(r)
+        return response
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point (``ros2 run symlearn_ros reward_evaluator``)."""
+    return run_node(RewardEvaluator, "reward_evaluator", __doc__, PARAMS, argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,284 @@
+"""sim_bridge: the simulated dual-arm Baxter that stands in for the hardware.
+
+Integrates both arms with Pinocchio forward dynamics under effort commands
+(ros2_control forward-command convention: ``std_msgs/Float64MultiArray`` of 7
+torques on ``/left_effort_controller/commands`` and
+``/right_effort_controller/commands``), holds the towel and renders the roof
+Kinect; publishes ``/joint_states``, ``/clock``, ``/robot_description`` and the
+camera topics.
+
+Modes (parameter ``mode``):
+
+* ``lockstep`` (default, deterministic): after publishing the joint state of
+  step k the bridge waits until both arms' commands for that state arrived,
+  then integrates. An arm whose command does not come within
+  ``command_timeout`` seconds (wall time) gets its last command held (logged);
+  an arm with no executor running is not waited for.
+* ``realtime``: steps on a wall-clock timer and uses the newest commands.
+
+In both modes a watchdog holds the arms (gravity compensation plus damping,
+so they come to rest instead of falling) when an arm's commands are older
+than ``watchdog_timeout`` seconds of sim time; torque saturation and joint
+limits are enforced on every step whatever arrives.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+from rclpy.action import ActionServer, CancelResponse
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import CameraInfo, Image, JointState
+from std_msgs.msg import Bool, Float64MultiArray, String
+from symlearn_msgs.action import Demonstrate
+from symlearn_msgs.srv import ResetSim
+
+from sim_bridge.world import SimWorld
+from symlearn_ros.nodes.common import CONTROL_QOS, IMAGE_QOS, LATCHED_QOS, Param, declare_parameters, run_node, sec_to_time
+from symlearn_ros.nodes.rt_loop import FastTake
+from symlearn_ros.robot.model import ARMS, DualArmModel, find_robot_dir
+
+PARAMS = [
+    Param("mode", "lockstep", "lockstep (advance when both arms' commands arrived; deterministic) or realtime"),
+    Param("control_rate", 500.0, "control rate [Hz]: one joint state out, one effort command per arm in"),
+    Param("physics_substeps", 2, "physics steps per control period"),
+    Param("command_timeout", 0.5, "lockstep: wall seconds to wait for an arm's command before holding its last one"),
+    Param("watchdog_timeout", 0.1, "sim seconds without a new command after which an arm is held (damped to rest)"),
+    Param("clock_rate", 100.0, "rate of /clock messages [Hz of sim time]"),
+    Param("camera_rate", 5.0, "rate of the Kinect images [Hz of sim time] while a towel scene is loaded"),
+    Param("camera_noise", True, "Kinect-like depth noise and dropouts"),
+    Param("seed", 0, "seed of the cloth and the camera noise"),
+    Param("task", "", "task whose scene is loaded at start (e.g. towel_fold)"),
+    Param("robot_dir", "", "folder with baxter_dual_arm.urdf/.yaml (default: installed share/symlearn_ros/urdf)"),
+]
+
+
+class SimBridge(Node):
+    """The simulated robot (see module docstring)."""
+
+    def __init__(self) -> None:
+        super().__init__("sim_bridge")
+        p = declare_parameters(self, PARAMS)
+        if p["mode"] not in ("lockstep", "realtime"):
+            raise ValueError(f"parameter mode must be 'lockstep' or 'realtime', got {p['mode']!r}")
+        self.p = p
+        robot_dir = find_robot_dir(p["robot_dir"] or None)
+        self.model = DualArmModel(robot_dir)
+        self.world = SimWorld(self.model, 1.0 / p["control_rate"], p["physics_substeps"], p["seed"], p["camera_noise"])
+        self.world.reset(p["task"])
+        self.lock = threading.Lock()
+        self.group = ReentrantCallbackGroup()
+
+        self.pub_joints = self.create_publisher(JointState, "/joint_states", CONTROL_QOS)
+        self.pub_clock = self.create_publisher(Clock, "/clock", CONTROL_QOS)
+        self.pub_description = self.create_publisher(String, "/robot_description", LATCHED_QOS)
+        self.pub_description.publish(String(data=(Path(robot_dir) / "baxter_dual_arm.urdf").read_text()))
+        self.pub_color = self.create_publisher(Image, "/camera/color/image_raw", IMAGE_QOS)
+        self.pub_depth = self.create_publisher(Image, "/camera/depth/image_raw", IMAGE_QOS)
+        self.pub_color_info = self.create_publisher(CameraInfo, "/camera/color/camera_info", IMAGE_QOS)
+        self.pub_depth_info = self.create_publisher(CameraInfo, "/camera/depth/camera_info", IMAGE_QOS)
+        for arm in ARMS:
+            self.create_subscription(Bool, f"/{arm}/gripper_command", lambda m, a=arm: self._on_gripper(a, m), 10, callback_group=self.group)
+        self.create_service(ResetSim, "~/reset", self._on_reset, callback_group=self.group)
+        self._demo_server = ActionServer(
+            self,
+            Demonstrate,
+            "~/demonstrate",
+            self._on_demonstrate,
+            callback_group=self.group,
+            cancel_callback=lambda _g: CancelResponse.ACCEPT,
+        )
+
+        # The control path lives on a hidden node that no executor spins (see rt_loop).
+        self.rt_node = Node("_sim_bridge_rt", context=self.context)
+        self.cmd_subs = [
+            self.rt_node.create_subscription(Float64MultiArray, f"/{arm}_effort_controller/commands", lambda _m: None, CONTROL_QOS)
+            for arm in ARMS
+        ]
+        self.fast = FastTake(self.rt_node, self.cmd_subs)
+        self.commands = [np.zeros(7), np.zeros(7)]
+        self.command_time = [-np.inf, -np.inf]
+        self.applied = [np.zeros(7), np.zeros(7)]
+        self.joint_msg = JointState(name=list(self.model.joint_names))
+        self.running = True
+        self.steps = 0
+        self.holds = 0
+        self.thread = threading.Thread(target=self._loop, name="sim_loop", daemon=True)
+        self.thread.start()
+        self.get_logger().info(
+            f"simulating both arms at {p['control_rate']:.0f} Hz ({p['mode']}), "
+            f"{len(self.model.joint_names)} joints, scene: {p['task'] or 'arms only'}"
+        )
+
+    # ------------------------------------------------------------------ loop
+    def _publish_state(self) -> None:
+        w = self.world
+        stamp = sec_to_time(w.time)
+        msg = self.joint_msg
+        msg.header.stamp = stamp
+        msg.position = w.arms.q.tolist()
+        msg.velocity = w.arms.dq.tolist()
+        msg.effort = np.concatenate(self.applied).tolist()
+        self.pub_joints.publish(msg)
+        period = max(1, round(1.0 / (self.p["clock_rate"] * w.control_dt)))
+        if self.steps % period == 0:
+            self.pub_clock.publish(Clock(clock=stamp))
+        if w.scene is not None:
+            cam_period = max(1, round(1.0 / (self.p["camera_rate"] * w.control_dt)))
+            if self.steps % cam_period == 0:
+                self._publish_images(stamp)
+
+    def _publish_images(self, stamp) -> None:
+        images = self.world.render()
+        if images is None:
+            return
+        rgb, depth = images
+        cam = self.world.scene.camera
+        for pub, info_pub, arr, encoding, step in (
+            (self.pub_color, self.pub_color_info, rgb, "rgb8", 3 * rgb.shape[1]),
+            (self.pub_depth, self.pub_depth_info, depth.astype(np.float32), "32FC1", 4 * depth.shape[1]),
+        ):
+            img = Image(height=arr.shape[0], width=arr.shape[1], encoding=encoding, is_bigendian=0, step=step)
+            img.header.stamp = stamp
+            img.header.frame_id = "camera_optical_frame"
+            img.data.frombytes(np.ascontiguousarray(arr).tobytes())
+            pub.publish(img)
+            info = CameraInfo(height=arr.shape[0], width=arr.shape[1], distortion_model="plumb_bob")
+            info.header = img.header
+            info.k = cam.K.reshape(-1).tolist()
+            info.d = [0.0] * 5
+            info.r = np.eye(3).reshape(-1).tolist()
+            info.p = np.hstack([cam.K, np.zeros((3, 1))]).reshape(-1).tolist()
+            info_pub.publish(info)
+
+    def _take_commands(self, timeout: float) -> list[bool]:
+        """Take queued commands; returns which arms sent one."""
+        got = [False, False]
+        for index, msg in self.fast.take(timeout):
+            data = np.asarray(msg.data, dtype=float)
+            if data.shape != (7,) or not np.all(np.isfinite(data)):
+                self.get_logger().warning(
+                    f"ignored a {ARMS[index]} effort command with {data.size} values (need 7 finite torques)",
+                    throttle_duration_sec=5.0,
+                )
+                continue
+            self.commands[index] = data
+            self.command_time[index] = self.world.time
+            got[index] = True
+        return got
+
+    def _wait_lockstep(self) -> None:
+        waiting = [self.rt_node.count_publishers(sub.topic_name) > 0 for sub in self.cmd_subs] if self.steps % 50 == 0 else self._waiting
+        self._waiting = waiting
+        got = [False, False]
+        deadline = time.monotonic() + self.p["command_timeout"]
+        while self.running:
+            pending = [w and not g for w, g in zip(waiting, got)]
+            if not any(pending):
+                return
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                late = [ARMS[i] for i, x in enumerate(pending) if x]
+                self.holds += 1
+                self.get_logger().warning(f"no command from {', '.join(late)} within {self.p['command_timeout']} s: holding the last one", throttle_duration_sec=5.0)
+                return
+            got = [a or b for a, b in zip(got, self._take_commands(min(remaining, 0.1)))]
+
+    def _loop(self) -> None:
+        try:
+            self._run_loop()
+        except Exception:  # noqa: BLE001 - a shutdown invalidates the context under the loop
+            if self.context.ok() and self.running:
+                raise
+
+    def _run_loop(self) -> None:
+        lockstep = self.p["mode"] == "lockstep"
+        period = self.world.control_dt
+        next_tick = time.monotonic()
+        self._waiting = [True, True]
+        while self.running:
+            self._publish_state()
+            if lockstep:
+                self._wait_lockstep()
+            else:
+                next_tick += period
+                delay = next_tick - time.monotonic()
+                if delay < -0.1:
+                    next_tick = time.monotonic()  # fell behind: do not try to catch up
+                self._take_commands(max(delay, 0.0))
+            with self.lock:
+                taus = []
+                hold = self.world.hold_torques()
+                for i in range(2):
+                    stale = self.world.time - self.command_time[i] > self.p["watchdog_timeout"]
+                    taus.append(hold[i] if stale else self.commands[i])
+                self.applied = list(self.world.step(taus[0], taus[1]))
+            self.steps += 1
+
+    # ------------------------------------------------------------ services
+    def _on_gripper(self, arm: str, msg: Bool) -> None:
+        if msg.data:
+            with self.lock:
+                self.world.open_gripper(arm)
+            self.get_logger().info(f"{arm} gripper opened")
+
+    def _on_reset(self, request: ResetSim.Request, response: ResetSim.Response) -> ResetSim.Response:
+        q = list(request.joint_positions) or None
+        try:
+            with self.lock:
+                what = self.world.reset(request.task, request.seed, request.demo_index, request.demo_count, q)
+                self.command_time = [-np.inf, -np.inf]  # hold until fresh commands for the new state arrive
+        except ValueError as exc:
+            response.success, response.message = False, f"reset refused: {exc}"
+            self.get_logger().warning(response.message)
+            return response
+        response.success, response.message = True, what
+        self.get_logger().info(f"reset ({request.task or 'no task'}): {what}")
+        return response
+
+    def _on_demonstrate(self, goal_handle) -> Demonstrate.Result:
+        g = goal_handle.request
+        result = Demonstrate.Result()
+        try:
+            with self.lock:
+                duration = self.world.begin_demonstration(g.task, g.seed, g.index, g.count)
+        except ValueError as exc:
+            result.success, result.message = False, f"demonstration refused: {exc}"
+            goal_handle.abort()
+            return result
+        self.get_logger().info(f"teacher demonstrates {g.task} #{g.index} of {g.count} (seed {g.seed}), {duration:.1f} s")
+        feedback = Demonstrate.Feedback()
+        while self.world.teaching and self.running:
+            if goal_handle.is_cancel_requested:
+                with self.lock:
+                    self.world.end_demonstration()
+                goal_handle.canceled()
+                result.message = "canceled"
+                return result
+            feedback.progress = self.world.teaching_progress
+            goal_handle.publish_feedback(feedback)
+            time.sleep(0.05)
+        goal_handle.succeed()
+        result.success, result.duration, result.message = True, duration, "done"
+        return result
+
+    def close(self) -> None:
+        """Stop the simulation thread."""
+        self.running = False
+        self.thread.join(timeout=5.0)
+        self._demo_server.destroy()
+        self.rt_node.destroy_node()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point (``ros2 run symlearn_ros sim_bridge``)."""
+    return run_node(SimBridge, "sim_bridge", __doc__, PARAMS, argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

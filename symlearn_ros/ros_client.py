@@ -1,0 +1,154 @@
+"""A blocking client of the node system for scripts, the CLI and tests.
+
+:class:`RosClient` owns one rclpy node spun by a background
+``MultiThreadedExecutor``, so calls can simply block on futures with a
+time-out: services, actions, topic waits and the sim clock.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import rclpy
+from rclpy.action import ActionClient
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.context import Context
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.parameter import Parameter
+from rcl_interfaces.srv import SetParameters
+from rosgraph_msgs.msg import Clock
+
+from symlearn_ros.nodes.common import time_to_sec
+
+
+class RosError(RuntimeError):
+    """The node system did not answer, or answered with an error."""
+
+
+class RosClient:
+    """Blocking access to services, actions and topics.
+
+    Parameters
+    ----------
+    name : str
+        Node name of the client.
+    """
+
+    def __init__(self, name: str = "symlearn_cli") -> None:
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.group = ReentrantCallbackGroup()
+        self.executor = MultiThreadedExecutor(num_threads=4, context=self.context)
+        self.executor.add_node(self.node)
+        self._sim_time: float | None = None
+        self.node.create_subscription(Clock, "/clock", self._on_clock, 10, callback_group=self.group)
+        self._clients: dict[tuple[str, str], Any] = {}
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        try:
+            self.executor.spin()
+        except Exception:  # noqa: BLE001 - shutdown races end the spin thread quietly
+            pass
+
+    def _on_clock(self, msg: Clock) -> None:
+        self._sim_time = time_to_sec(msg.clock)
+
+    def sim_time(self, timeout: float = 10.0) -> float:
+        """Latest sim time from ``/clock`` [s] (waits for the first message)."""
+        deadline = time.monotonic() + timeout
+        while self._sim_time is None:
+            if time.monotonic() > deadline:
+                raise RosError("no /clock: is sim_bridge running on this ROS_DOMAIN_ID?")
+            time.sleep(0.01)
+        return self._sim_time
+
+    def _wait(self, future, timeout: float, what: str):
+        deadline = time.monotonic() + timeout
+        while not future.done():
+            if time.monotonic() > deadline:
+                future.cancel()
+                raise RosError(f"{what}: no answer within {timeout:.0f} s")
+            time.sleep(0.005)
+        if future.exception() is not None:
+            raise RosError(f"{what}: {future.exception()}")
+        return future.result()
+
+    def call(self, srv_type, name: str, request, timeout: float = 30.0):
+        """Call a service and return its response.
+
+        Raises
+        ------
+        RosError
+            If the service does not exist or does not answer within ``timeout``.
+        """
+        key = (name, srv_type.__name__)
+        client = self._clients.get(key)
+        if client is None:
+            client = self._clients[key] = self.node.create_client(srv_type, name, callback_group=self.group)
+        if not client.wait_for_service(timeout_sec=timeout):
+            raise RosError(f"service {name} is not available (is the node running on this ROS_DOMAIN_ID?)")
+        return self._wait(client.call_async(request), timeout, f"service {name}")
+
+    def send_goal(
+        self,
+        action_type,
+        name: str,
+        goal,
+        timeout: float = 300.0,
+        feedback: Callable[[Any], None] | None = None,
+    ):
+        """Send an action goal and wait for its result.
+
+        Returns
+        -------
+        (status, result)
+            The goal's final status code and the action's Result message.
+
+        Raises
+        ------
+        RosError
+            If the server is missing, rejects the goal, or does not finish in time.
+        """
+        key = (name, action_type.__name__)
+        client = self._clients.get(key)
+        if client is None:
+            client = self._clients[key] = ActionClient(self.node, action_type, name, callback_group=self.group)
+        if not client.wait_for_server(timeout_sec=min(timeout, 30.0)):
+            raise RosError(f"action server {name} is not available")
+        cb = (lambda msg: feedback(msg.feedback)) if feedback else None
+        handle = self._wait(client.send_goal_async(goal, feedback_callback=cb), 30.0, f"goal to {name}")
+        if not handle.accepted:
+            raise RosError(f"{name} rejected the goal")
+        response = self._wait(handle.get_result_async(), timeout, f"action {name}")
+        return response.status, response.result
+
+    def set_parameters(self, node_name: str, values: dict[str, Any], timeout: float = 30.0) -> None:
+        """Set parameters of another node (``<node>/set_parameters``)."""
+        request = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()])
+        response = self.call(SetParameters, f"{node_name}/set_parameters", request, timeout)
+        failed = [r.reason for r in response.results if not r.successful]
+        if failed:
+            raise RosError(f"{node_name} refused parameters: {'; '.join(failed)}")
+
+    def subscribe(self, msg_type, topic: str, callback: Callable[[Any], None], qos: Any = 10) -> Any:
+        """Subscribe with a callback run on the client's executor."""
+        return self.node.create_subscription(msg_type, topic, callback, qos, callback_group=self.group)
+
+    def close(self) -> None:
+        """Destroy the node and shut its context down."""
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+        self._thread.join(timeout=2.0)
+
+    def __enter__(self) -> "RosClient":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,373 @@
+"""One learning run on a robot, with checkpoints (ROS-free core of the learner node).
+
+A run goes: demonstrations → two ProMPs (Section II) → the symmetry surface
+(estimated, or selected among plane/sphere/cylinder by the smallest
+KL(ProMP₂‖ProMP₁ˢ), Section IV-B) → a strategy (DL, SL or RSL) → iterations.
+Iteration ``k = 0 .. n_updates`` proposes ``n_rollouts`` rollouts, has them
+executed and scored by the caller, and (for ``k < n_updates``) updates the
+policy with REPS; iteration ``n_updates`` scores the final policy.
+
+Files in the run folder (every write atomic: temporary file, fsync, rename)::
+
+    state.json                   configuration, history, next iteration, checkpoint name
+    checkpoints/update_NNNN.npz  the strategy after NNNN updates, with the Generator state
+    promp_left.npz, promp_right.npz   the ProMPs fitted to the demonstrations
+
+``state.json`` is written after the checkpoint it names, so a crash at any
+point leaves a consistent pair: :meth:`LearningRun.resume` continues with
+the next iteration, neither losing nor repeating a completed update, and
+proposes exactly the rollouts an uninterrupted run would have.
+
+Failed rollouts: a rollout whose execution or scoring failed (after the
+caller's retry) has reward NaN. It is given the lowest reward among the
+iteration's scored rollouts (it cannot be better than any of them) so that
+REPS moves away from it; if no rollout of an iteration was scored, the
+iteration is not counted and is proposed again.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy import stats
+
+from symlearn_ros.demos import TaskDemos
+from symlearn_ros.estimation import ESTIMATORS, RECOMMENDED_PARSIMONY, estimate_surface, select_surface
+from symlearn_ros.learning import STRATEGIES, Proposal, Strategy, make_strategy
+from symlearn_ros.promp import ProMP
+from symlearn_ros.storage import write_json_atomic
+from symlearn_ros.surfaces import Surface, surface_from_params
+from symlearn_ros.tasks import TaskSpec, check_task, task_spec
+
+RUN_FORMAT = "symlearn_ros.run"
+RUN_VERSION = 1
+SURFACES = ("auto", "plane", "sphere", "cylinder", "composed")
+#: Bounds on what a request may ask for (larger values are refused as absurd).
+MAX_UPDATES = 10_000
+MAX_ROLLOUTS = 1_000
+MAX_EPSILON = 100.0
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """What a user asks for with the start-learning service."""
+
+    strategy: str
+    task: str
+    surface: str = "auto"
+    n_updates: int = 5
+    n_rollouts: int = 10
+    n_reuse: int = 0
+    epsilon: float = 0.0
+    seed: int = 0
+
+    def validated(self) -> "RunConfig":
+        """This configuration with defaults filled in (epsilon 0 → the task's).
+
+        Raises
+        ------
+        ValueError
+            Naming the first bad field: unknown strategy/task/surface, counts
+            out of range, epsilon not in (0, 100], a composed surface for a
+            task it cannot describe.
+        """
+        if self.strategy not in STRATEGIES:
+            raise ValueError(f"strategy must be one of {', '.join(STRATEGIES)}, got {self.strategy!r}")
+        check_task(self.task)
+        if self.surface not in SURFACES:
+            raise ValueError(f"surface must be one of {', '.join(SURFACES)}, got {self.surface!r}")
+        for name, value, low, high in (
+            ("n_updates", self.n_updates, 1, MAX_UPDATES),
+            ("n_rollouts", self.n_rollouts, 2, MAX_ROLLOUTS),
+            ("n_reuse", self.n_reuse, 0, 10 * MAX_ROLLOUTS),
+        ):
+            if not isinstance(value, (int, np.integer)) or not low <= value <= high:
+                raise ValueError(f"{name} must be an integer in [{low}, {high}], got {value!r}")
+        eps = float(self.epsilon)
+        if not np.isfinite(eps) or eps < 0 or eps > MAX_EPSILON:
+            raise ValueError(f"epsilon must be in (0, {MAX_EPSILON}] (0 selects the task default), got {self.epsilon!r}")
+        spec = task_spec(self.task)
+        return RunConfig(
+            self.strategy,
+            self.task,
+            self.surface,
+            int(self.n_updates),
+            int(self.n_rollouts),
+            int(self.n_reuse),
+            eps if eps > 0 else spec.epsilon,
+            int(self.seed),
+        )
+
+
+@dataclass
+class IterationRecord:
+    """What one iteration did (one entry of the run history)."""
+
+    update_index: int
+    rewards: list[float]
+    failed: list[int]
+    mean_reward: float
+    ci95_low: float
+    ci95_high: float
+    kl: float = float("nan")
+    eta: float = float("nan")
+    surface: list[float] = field(default_factory=list)
+
+
+def mean_ci95(values: np.ndarray) -> tuple[float, float, float]:
+    """Mean and Student-t 95 % confidence interval of the mean of ``values``."""
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return float("nan"), float("nan"), float("nan")
+    m = float(v.mean())
+    if v.size < 2:
+        return m, m, m
+    half = float(stats.t.ppf(0.975, v.size - 1) * v.std(ddof=1) / np.sqrt(v.size))
+    return m, m - half, m + half
+
+
+def average_quaternion(quats: np.ndarray) -> np.ndarray:
+    """Mean of unit quaternions (K, 4) (x, y, z, w) with their signs aligned to the first."""
+    q = np.asarray(quats, dtype=float)
+    q = q * np.sign(np.sum(q * q[:1], axis=1, keepdims=True) + 1e-300)
+    mean = q.sum(axis=0)
+    return mean / np.linalg.norm(mean)
+
+
+def _choose_surface(kind: str, promp_left: ProMP, promp_right: ProMP, demos: TaskDemos, spec: TaskSpec) -> tuple[Surface, np.ndarray, dict[str, Any]]:
+    """The symmetry of the demonstrations: estimated (a given kind) or selected by KL (auto)."""
+    if kind != "auto":
+        surface, cov = estimate_surface(kind, demos.left, demos.right)
+        how = "estimated (Appendix: composition of two planes)" if kind == "composed" else "estimated (Section III-C)"
+        return surface, cov, {"kind": kind, "how": how}
+    selection = select_surface(
+        promp_left, promp_right, left=demos.left, right=demos.right, parsimony=RECOMMENDED_PARSIMONY, n_steps=spec.n_steps
+    )
+    surface, cov = ESTIMATORS[selection.kind](demos.left, demos.right)
+    info = {
+        "kind": selection.kind,
+        "how": f"selected by the smallest KL(ProMP2 || ProMP1^s) (parsimony {RECOMMENDED_PARSIMONY})",
+        "kl": {k: float(v) for k, v in selection.kls.items()},
+    }
+    return surface, cov, info
+
+
+class LearningRun:
+    """A learning run and its folder (see module docstring).
+
+    Use :meth:`create` or :meth:`resume`; then, while not :attr:`finished`,
+    ``proposal = run.propose()``, execute and score its rollouts, and
+    ``run.complete(proposal, rewards)``.
+    """
+
+    def __init__(self, run_dir: Path, state: dict[str, Any], strategy: Strategy, rng: np.random.Generator) -> None:
+        self.run_dir = Path(run_dir)
+        self.state = state
+        self.strategy = strategy
+        self.rng = rng
+        self.config = RunConfig(**state["config"])
+        self.spec = task_spec(self.config.task)
+
+    # ------------------------------------------------------------ create
+    @classmethod
+    def create(cls, run_dir: Path, config: RunConfig, demos: TaskDemos, run_id: str) -> "LearningRun":
+        """Fit the ProMPs, choose the surface, build the strategy, write checkpoint 0.
+
+        Raises
+        ------
+        ValueError
+            Bad configuration, or demonstrations the ProMPs or estimators reject.
+        """
+        cfg = config.validated()
+        spec = task_spec(cfg.task)
+        if demos.left.shape[1] != spec.n_steps:
+            raise ValueError(f"demos must be resampled to {spec.n_steps} steps, got {demos.left.shape[1]}")
+        promp_left = ProMP(spec.n_basis, spec.width, min_variance=spec.exploration).fit(demos.left)
+        promp_right = ProMP(spec.n_basis, spec.width, min_variance=spec.exploration).fit(demos.right)
+        surface, surface_cov, surface_info = None, None, {"kind": "none", "how": "DL learns both arms independently"}
+        if cfg.strategy != "DL":
+            kind = spec.surface if cfg.surface == "auto" and spec.surface == "composed" else cfg.surface
+            surface, surface_cov, surface_info = _choose_surface(kind, promp_left, promp_right, demos, spec)
+            surface_info["params"] = surface.params.tolist()
+        strategy = make_strategy(
+            cfg.strategy,
+            promp_left,
+            promp_right,
+            surface,
+            surface_cov,
+            epsilon=cfg.epsilon,
+            reuse=cfg.n_reuse,
+            n_steps=spec.n_steps,
+        )
+        run_dir = Path(run_dir)
+        (run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
+        promp_left.save(run_dir / "promp_left.npz")
+        promp_right.save(run_dir / "promp_right.npz")
+        state = {
+            "format": RUN_FORMAT,
+            "version": RUN_VERSION,
+            "run_id": run_id,
+            "config": asdict(cfg),
+            "demos": demos.names,
+            "demo_problems": demos.problems,
+            "orientation_left": average_quaternion(demos.quat_left).tolist(),
+            "orientation_right": average_quaternion(demos.quat_right).tolist(),
+            "surface": surface_info,
+            "n_params": strategy.n_params,
+            "history": [],
+            "next_index": 0,
+            "status": "running",
+            "message": "",
+        }
+        run = cls(run_dir, state, strategy, np.random.default_rng(cfg.seed))
+        run._checkpoint()
+        return run
+
+    @classmethod
+    def resume(cls, run_dir: Path) -> "LearningRun":
+        """Reopen a run from its last checkpoint.
+
+        Raises
+        ------
+        ValueError
+            If the folder holds no readable run.
+        """
+        path = Path(run_dir) / "state.json"
+        try:
+            state = json.loads(path.read_text())
+        except (OSError, ValueError) as exc:
+            raise ValueError(f"no readable run in {run_dir}: {exc}") from exc
+        if state.get("format") != RUN_FORMAT or state.get("version") != RUN_VERSION:
+            raise ValueError(f"{path} is not a {RUN_FORMAT} v{RUN_VERSION} file")
+        checkpoint = Path(run_dir) / "checkpoints" / state["checkpoint"]
+        strategy = Strategy.load(checkpoint)
+        rng = Strategy.load_rng(checkpoint)
+        if rng is None:
+            raise ValueError(f"{checkpoint} holds no generator state")
+        return cls(Path(run_dir), state, strategy, rng)
+
+    # -------------------------------------------------------------- state
+    @property
+    def run_id(self) -> str:
+        """The run's id."""
+        return self.state["run_id"]
+
+    @property
+    def next_index(self) -> int:
+        """Index of the next iteration (0 = the initial policy)."""
+        return int(self.state["next_index"])
+
+    @property
+    def finished(self) -> bool:
+        """Whether the final policy has been scored."""
+        return self.next_index > self.config.n_updates
+
+    @property
+    def history(self) -> list[IterationRecord]:
+        """Every completed iteration."""
+        return [IterationRecord(**h) for h in self.state["history"]]
+
+    def orientation(self, arm: str) -> np.ndarray:
+        """Mean demonstrated gripper orientation (x, y, z, w) of an arm."""
+        return np.asarray(self.state[f"orientation_{arm}"])
+
+    def surface(self) -> Surface | None:
+        """The current mean symmetry surface (None for DL)."""
+        if self.config.strategy == "DL":
+            return None
+        params = self.state["history"][-1]["surface"] if self.state["history"] else self.state["surface"]["params"]
+        return surface_from_params(self.state["surface"]["kind"], params)
+
+    def set_status(self, status: str, message: str = "") -> None:
+        """Record ``running``, ``completed``, ``stopped`` or ``failed`` (persisted)."""
+        self.state["status"], self.state["message"] = status, message
+        write_json_atomic(self.run_dir / "state.json", self.state)
+
+    # ------------------------------------------------------------- iterate
+    def propose(self) -> Proposal:
+        """The rollouts of the next iteration (deterministic given the seed)."""
+        if self.finished:
+            raise ValueError(f"run {self.run_id} is finished")
+        return self.strategy.propose(self.config.n_rollouts, self.rng)
+
+    def complete(self, proposal: Proposal, rewards: object) -> IterationRecord | None:
+        """Record an iteration's rewards (NaN = failed), update, checkpoint.
+
+        Returns
+        -------
+        IterationRecord or None
+            None if no rollout was scored (the iteration will be proposed again
+            from the same checkpoint state).
+
+        Raises
+        ------
+        ValueError
+            Wrong number of rewards or a proposal of another iteration.
+        """
+        rew = np.asarray(rewards, dtype=float)
+        if rew.shape != (proposal.params.shape[0],):
+            raise ValueError(f"rewards must have one value per rollout ({proposal.params.shape[0]}), got shape {rew.shape}")
+        if proposal.update != self.strategy.n_updates:
+            raise ValueError("proposal belongs to another iteration")
+        failed = np.flatnonzero(~np.isfinite(rew))
+        if failed.size == rew.size:
+            self._restore_rng()
+            return None
+        filled = rew.copy()
+        filled[failed] = np.min(rew[np.isfinite(rew)])
+        mean, low, high = mean_ci95(rew)
+        record = IterationRecord(self.next_index, [float(x) for x in rew], failed.tolist(), mean, low, high)
+        if self.next_index < self.config.n_updates:
+            info = self.strategy.update(proposal, filled)
+            record.kl, record.eta = float(info.kl), float(info.eta)
+        if self.config.strategy == "RSL":
+            record.surface = self.strategy.surface(0).params.tolist()  # type: ignore[attr-defined]
+        elif self.config.strategy == "SL":
+            record.surface = list(self.state["surface"]["params"])
+        self.state["history"].append(asdict(record))
+        self.state["next_index"] = self.next_index + 1
+        if self.finished:
+            self.state["status"] = "completed"
+        self._checkpoint()
+        return record
+
+    def _checkpoint(self) -> None:
+        name = f"update_{self.strategy.n_updates:04d}.npz"
+        if self.finished:
+            name = f"final_{self.strategy.n_updates:04d}.npz"
+        self.strategy.save(self.run_dir / "checkpoints" / name, self.rng)
+        self.state["checkpoint"] = name
+        write_json_atomic(self.run_dir / "state.json", self.state)
+
+    def _restore_rng(self) -> None:
+        """Rewind the generator to the last checkpoint (an iteration is proposed again)."""
+        rng = Strategy.load_rng(self.run_dir / "checkpoints" / self.state["checkpoint"])
+        if rng is None:
+            raise ValueError(f"checkpoint {self.state['checkpoint']} holds no generator state")
+        self.rng = rng
+
+    def rollout_times(self) -> tuple[float, int]:
+        """Sample period [s] and number of samples of a rollout on the robot."""
+        return self.spec.duration / (self.spec.n_steps - 1), self.spec.n_steps
+
+    def promps(self) -> tuple[ProMP, ProMP]:
+        """The ProMPs fitted to the demonstrations."""
+        return ProMP.load(self.run_dir / "promp_left.npz"), ProMP.load(self.run_dir / "promp_right.npz")
+
+
+def load_history_arrays(run_dir: Path) -> dict[str, np.ndarray]:
+    """Per-iteration mean reward and CI bounds of a run folder, as arrays (n,)."""
+    state = json.loads((Path(run_dir) / "state.json").read_text())
+    h = state["history"]
+    return {
+        "update": np.array([r["update_index"] for r in h]),
+        "mean": np.array([r["mean_reward"] for r in h]),
+        "low": np.array([r["ci95_low"] for r in h]),
+        "high": np.array([r["ci95_high"] for r in h]),
+    }
+

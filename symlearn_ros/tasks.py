@@ -1,0 +1,103 @@
+"""The bimanual tasks by name: demonstrations, ProMP settings, execution settings.
+
+One registry for the teacher (which demonstrations to give), the learner
+(which ProMP basis, duration, surface kind and REPS defaults to use) and the
+reward evaluator (how to score). Task names follow DESIGN.md section 6:
+``path_plane``, ``path_sphere``, ``path_cylinder``, ``valve`` (the simulation
+study of Table I and its anti-symmetric extension) and ``towel_fold``
+(Table II).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from symlearn_ros.experiments import path_tasks
+from symlearn_ros.learning import DEFAULT_EPSILON, DEFAULT_REUSE
+
+TASK_NAMES = (*path_tasks.TASK_NAMES, "towel_fold")
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """Settings of one task.
+
+    Attributes
+    ----------
+    name : str
+    n_basis, width : int, float
+        ProMP basis (paper: 10 / 0.02 in simulation, 15 / 0.0167 for the towel).
+    exploration : float
+        Variance [m²] added to the weight covariance fitted to the demonstrations
+        (the initial exploration).
+    n_steps : int
+        Samples of a trajectory (uniform in phase).
+    duration : float
+        Movement duration on the robot [s].
+    surface : str
+        The task's natural symmetry kind (``auto`` selects among all).
+    epsilon : float
+        Default REPS KL bound.
+    reuse : int
+        Default number of previous rollouts reused in a REPS update.
+    scene : str
+        ``""`` (arms only) or ``"towel"`` (the cloth, reset before every rollout).
+    release_at_end : bool
+        Open the grippers when the trajectory ends.
+    """
+
+    name: str
+    n_basis: int
+    width: float
+    exploration: float
+    n_steps: int
+    duration: float
+    surface: str
+    epsilon: float
+    reuse: int
+    scene: str
+    release_at_end: bool
+
+
+def check_task(name: str) -> str:
+    """Return ``name`` if it is a known task, else raise ValueError."""
+    if name not in TASK_NAMES:
+        raise ValueError(f"unknown task {name!r}; known tasks: {', '.join(TASK_NAMES)}")
+    return name
+
+
+def task_spec(name: str) -> TaskSpec:
+    """The settings of a task."""
+    check_task(name)
+    if name == "towel_fold":
+        from symlearn_ros.experiments import towel_task
+
+        return TaskSpec(
+            name,
+            towel_task.N_BASIS,
+            towel_task.WIDTH,
+            towel_task.EXPLORATION,
+            towel_task.N_STEPS,
+            towel_task.DURATION,
+            "plane",
+            towel_task.EPSILON,
+            towel_task.REUSE,
+            "towel",
+            True,
+        )
+    task = path_tasks.make_path_task(name)
+    return TaskSpec(
+        name, 10, 0.02, path_tasks.EXPLORATION, task.n_steps, task.duration, task.surface_kind, DEFAULT_EPSILON, DEFAULT_REUSE, "", False
+    )
+
+
+def task_demos(name: str, count: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """The teacher's demonstrations of a task, each (count, n_steps, 3) [m] (left, right)."""
+    check_task(name)
+    if name == "towel_fold":
+        from symlearn_ros.experiments import towel_task
+
+        return towel_task.demos(count, rng)
+    return path_tasks.make_path_task(name).demos(count, rng)

@@ -1,0 +1,54 @@
+"""End to end over real DDS: demos with the teacher, RSL learning, report, bags."""
+
+import json
+
+import numpy as np
+import pytest
+from rclpy.serialization import deserialize_message
+from rosbags.rosbag2 import Reader
+from sensor_msgs.msg import JointState
+from symlearn_msgs.msg import LearningProgress
+from symlearn_msgs.srv import LearningStatus, ListDemos, StartLearning
+
+from nodesys import node_system
+from symlearn_ros.client import record_demos, run_learning
+
+SERVICES = ("/learner/start_learning", "/demo_recorder/start", "/sim_bridge/reset", "/reward_evaluator/evaluate")
+
+
+@pytest.mark.timeout(600)
+def test_demos_then_rsl_learning_on_the_planar_path_task(tmp_path):
+    with node_system(tmp_path, wait_services=SERVICES) as (system, client):
+        messages = record_demos(client, "path_plane", 4, seed=0, log=lambda _m: None)
+        assert len(messages) == 4
+        listed = client.call(ListDemos, "/demo_recorder/list", ListDemos.Request(task="path_plane"))
+        assert list(listed.names) == [f"path_plane_{i:03d}" for i in range(4)]
+
+        progress = []
+        request = StartLearning.Request(strategy="RSL", task="path_plane", surface="plane", n_updates=3, n_rollouts=4, seed=1)
+        final, response = run_learning(client, request, timeout=480, log=progress.append)
+        assert response.accepted, response.message
+        assert final.state == LearningProgress.STATE_COMPLETED, final.message
+        lines = [p for p in progress if " update " in p]
+        assert [f"update {i}/3" in line for i, line in enumerate(lines[:4])] == [True] * 4
+        assert len(final.rewards) == 4 and np.all(np.isfinite(final.rewards)) and np.all(np.asarray(final.rewards) < 0)
+
+        status = client.call(LearningStatus, "/learner/status", LearningStatus.Request(run_id=response.run_id))
+        run_dir = status.run_dir
+        assert status.found and run_dir
+        assert system.dead() == []
+
+    from pathlib import Path
+
+    run_dir = Path(run_dir)
+    report = (run_dir / "report.md").read_text()
+    assert "RSL" in report and (run_dir / "rewards.png").stat().st_size > 1000
+    state = json.loads((run_dir / "state.json").read_text())
+    assert state["status"] == "completed" and len(state["history"]) == 4
+    # The demo bags are real rosbag2 MCAP bags that rclpy deserializes.
+    bag = tmp_path / "data" / "demos" / "path_plane_000" / "bag"
+    with Reader(bag) as reader:
+        msgs = [deserialize_message(raw, JointState) for _c, _t, raw in reader.messages()]
+    assert len(msgs) > 100 and len(msgs[0].position) == 14
+    stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in msgs]
+    assert np.all(np.diff(stamps) > 0)
