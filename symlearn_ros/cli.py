@@ -46,6 +46,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("main", help="README's main job: bring up the nodes, demonstrate, learn (RSL and DL), write a report")
     p.add_argument("--out", default=None, help="report folder (default: symlearn_data/main-<timestamp>)")
     p.add_argument("--quick", action="store_true", help="fewer rollouts, for a smoke run")
+    p.add_argument("--seed", type=int, default=0, help="seed of the demonstrations, the learning and the simulation")
     p.set_defaults(module="symlearn_ros.main_job")
 
     p = sub.add_parser("up", help="start every node; Ctrl-C stops all")

@@ -141,6 +141,14 @@ def write_run_report(run, demos, extra: str = "") -> Path:
         lines.append("- KL(ProMP2 || ProMP1^s) per candidate: " + ", ".join(f"{k} {v:.4g}" for k, v in surface["kl"].items()))
     if run.surface() is not None:
         lines.append(f"- final mean surface parameters: {np.round(run.surface().params, 4).tolist()}")
+    final = run.state.get("final_mean")
+    if final:
+        if final.get("success"):
+            terms = ", ".join(f"{k} {v:.4g}" for k, v in final["terms"].items())
+            metrics = ", ".join(f"{k} {v:.4g}" for k, v in final["metrics"].items() if k != "frame_time")
+            lines.append(f"- final mean policy (executed once, no exploration): reward **{final['reward']:.4g}** ({terms}); {metrics}")
+        else:
+            lines.append("- final mean policy: its rollout failed (see the learner log)")
     lines += [
         "",
         "## Rewards per update (0 is best)",

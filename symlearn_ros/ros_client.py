@@ -13,7 +13,6 @@ from collections.abc import Callable
 from typing import Any
 
 import rclpy
-from rclpy.action import ActionClient
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.context import Context
 from rclpy.executors import MultiThreadedExecutor
@@ -21,6 +20,7 @@ from rclpy.parameter import Parameter
 from rcl_interfaces.srv import SetParameters
 from rosgraph_msgs.msg import Clock
 
+from symlearn_ros.nodes.action_client import ThreadSafeActionClient
 from symlearn_ros.nodes.common import time_to_sec
 
 
@@ -118,7 +118,7 @@ class RosClient:
         key = (name, action_type.__name__)
         client = self._clients.get(key)
         if client is None:
-            client = self._clients[key] = ActionClient(self.node, action_type, name, callback_group=self.group)
+            client = self._clients[key] = ThreadSafeActionClient(self.node, action_type, name, callback_group=self.group)
         if not client.wait_for_server(timeout_sec=min(timeout, 30.0)):
             raise RosError(f"action server {name} is not available")
         cb = (lambda msg: feedback(msg.feedback)) if feedback else None

@@ -283,6 +283,11 @@ class LearningRun:
         params = self.state["history"][-1]["surface"] if self.state["history"] else self.state["surface"]["params"]
         return surface_from_params(self.state["surface"]["kind"], params)
 
+    def record_final_mean(self, outcome: dict[str, Any]) -> None:
+        """Keep the score of the final mean policy's rollout (reward, terms, metrics) in the state."""
+        self.state["final_mean"] = outcome
+        write_json_atomic(self.run_dir / "state.json", self.state)
+
     def set_status(self, status: str, message: str = "") -> None:
         """Record ``running``, ``completed``, ``stopped`` or ``failed`` (persisted)."""
         self.state["status"], self.state["message"] = status, message

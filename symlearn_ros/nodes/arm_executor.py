@@ -66,7 +66,7 @@ class ArmExecutor(Node):
         self.state: tuple[float, np.ndarray, np.ndarray] | None = None
         self.state_wall = 0.0
         self._index: np.ndarray | None = None
-        self._names_seen: tuple[str, ...] = ()
+        self._names_seen: list[str] = []
 
         self.group = ReentrantCallbackGroup()
         self.pub_gripper = self.create_publisher(Bool, f"/{arm}/gripper_command", 10)
@@ -91,9 +91,9 @@ class ArmExecutor(Node):
 
     # ---------------------------------------------------------------- loop
     def _arm_state(self, msg: JointState) -> tuple[np.ndarray, np.ndarray] | None:
-        names = tuple(msg.name)
+        names = msg.name
         if names != self._names_seen:
-            self._names_seen = names
+            self._names_seen = list(names)
             try:
                 self._index = np.array([names.index(n) for n in self.joint_names])
             except ValueError:
@@ -107,7 +107,7 @@ class ArmExecutor(Node):
             self.get_logger().error("/joint_states with position/velocity of the wrong length: ignored", throttle_duration_sec=5.0)
             return None
         q, dq = pos[self._index], vel[self._index]
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
+        if not np.isfinite(q.sum() + dq.sum()):
             self.get_logger().error("/joint_states with NaN/inf: ignored", throttle_duration_sec=5.0)
             return None
         return q, dq

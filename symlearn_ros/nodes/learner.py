@@ -28,7 +28,6 @@ from pathlib import Path
 
 import numpy as np
 from geometry_msgs.msg import Quaternion
-from rclpy.action import ActionClient
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
@@ -39,10 +38,11 @@ from symlearn_msgs.srv import EvaluateRollout, LearningStatus, ResetSim, StartLe
 from visualization_msgs.msg import MarkerArray
 
 from symlearn_ros.demos import DemoStore
+from symlearn_ros.nodes.action_client import ThreadSafeActionClient
 from symlearn_ros.nodes.common import LATCHED_QOS, Param, array_to_points, declare_parameters, run_node, sec_to_time, time_to_sec
 from symlearn_ros.nodes.markers import path_markers, surface_markers
 from symlearn_ros.report import write_run_report
-from symlearn_ros.robot.model import ARMS
+from symlearn_ros.robot.model import ARMS, DualArmModel, find_robot_dir
 from symlearn_ros.run import LearningRun, RunConfig
 from symlearn_ros.storage import confined_path, safe_name
 from symlearn_ros.tasks import task_spec
@@ -50,8 +50,10 @@ from symlearn_ros.tasks import task_spec
 PARAMS = [
     Param("data_dir", "symlearn_data", "data directory: demos in <data_dir>/demos, runs in <data_dir>/runs"),
     Param("approach_time", 2.0, "sim seconds between sending a rollout and its common start time (the arms approach its first point)"),
+    Param("approach_time_after_reset", 1.0, "approach time for tasks whose scene is reset before every rollout (the arms start at the demonstrated start)"),
     Param("rollout_timeout", 120.0, "wall seconds after which a rollout that has not finished counts as failed"),
     Param("service_timeout", 30.0, "wall seconds to wait for the reset and reward services"),
+    Param("robot_dir", "", "folder with baxter_dual_arm.urdf/.yaml (its workspace box bounds the commanded positions)"),
 ]
 
 STATE = {
@@ -76,6 +78,9 @@ class Learner(Node):
         self.runs_dir = self.data_dir / "runs"
         self.runs_dir.mkdir(parents=True, exist_ok=True)
         self.demos = DemoStore(self.data_dir)
+        workspace = DualArmModel(find_robot_dir(self.p["robot_dir"] or None)).workspace
+        # Commanded positions are kept 1 mm inside the executors' workspace box.
+        self.bounds = (np.asarray(workspace.lower) + 1e-3, np.asarray(workspace.upper) - 1e-3)
         self.group = ReentrantCallbackGroup()
         self.lock = threading.Lock()
         self.worker: threading.Thread | None = None
@@ -86,7 +91,7 @@ class Learner(Node):
         self.create_subscription(Clock, "/clock", self._on_clock, 10, callback_group=self.group)
         self.pub_progress = self.create_publisher(LearningProgress, "~/progress", LATCHED_QOS)
         self.pub_markers = self.create_publisher(MarkerArray, "~/markers", LATCHED_QOS)
-        self.executors = {arm: ActionClient(self, ExecuteRollout, f"/{arm}/arm_executor/execute_rollout", callback_group=self.group) for arm in ARMS}
+        self.executors = {arm: ThreadSafeActionClient(self, ExecuteRollout, f"/{arm}/arm_executor/execute_rollout", callback_group=self.group) for arm in ARMS}
         self.reset_client = self.create_client(ResetSim, "/sim_bridge/reset", callback_group=self.group)
         self.reward_client = self.create_client(EvaluateRollout, "/reward_evaluator/evaluate", callback_group=self.group)
         self.create_service(StartLearning, "~/start_learning", self._on_start, callback_group=self.group)
@@ -228,7 +233,8 @@ class Learner(Node):
                     if self.stop_requested.is_set():
                         break
                     rollout_id = f"{run.run_id}-i{run.next_index:04d}-r{k:03d}"
-                    rewards[k] = self._rollout_with_retry(run, rollout_id, proposal.left[k], proposal.right[k])
+                    scored = self._rollout_with_retry(run, rollout_id, proposal.left[k], proposal.right[k])
+                    rewards[k] = float("nan") if scored is None else scored.reward
                 if self.stop_requested.is_set():
                     continue  # the iteration is dropped; the next propose() after resume repeats it exactly
                 record = run.complete(proposal, rewards)
@@ -242,6 +248,7 @@ class Learner(Node):
                     f"run {run.run_id} iteration {record.update_index}/{run.config.n_updates}: mean reward {record.mean_reward:.4g} "
                     f"(95% CI {record.ci95_low:.4g} .. {record.ci95_high:.4g}), {len(record.failed)} failed, KL {record.kl:.3g}"
                 )
+            self._evaluate_mean_policy(run)
             self._write_report(run)
             self._publish(run, f"report: {run.run_dir / 'report.md'}")
             log.info(f"run {run.run_id} complete; report in {run.run_dir / 'report.md'}")
@@ -251,6 +258,22 @@ class Learner(Node):
                 run.set_status("failed", f"{type(exc).__name__}: {exc}")
             finally:
                 self._publish(run)
+
+    def _evaluate_mean_policy(self, run: LearningRun) -> None:
+        """Execute the final mean policy once (no exploration) and keep its score in the run state."""
+        left, right = run.strategy.mean_trajectories()
+        scored = self._rollout_with_retry(run, f"{run.run_id}-final-mean", left, right)
+        if scored is None:
+            run.record_final_mean({"success": False})
+            return
+        run.record_final_mean(
+            {
+                "success": True,
+                "reward": scored.reward,
+                "terms": dict(zip(scored.term_names, scored.term_values)),
+                "metrics": dict(zip(scored.metric_names, scored.metric_values)),
+            }
+        )
 
     def _write_report(self, run: LearningRun) -> None:
         demos = self.demos.load_task(run.config.task, run.spec.n_steps)
@@ -263,8 +286,9 @@ class Learner(Node):
         write_run_report(run, demos, extra)
 
     # ------------------------------------------------------------- rollout
-    def _rollout_with_retry(self, run: LearningRun, rollout_id: str, left: np.ndarray, right: np.ndarray) -> float:
-        approach = self.p["approach_time"]
+    def _rollout_with_retry(self, run: LearningRun, rollout_id: str, left: np.ndarray, right: np.ndarray):
+        """The RolloutReward of a rollout, trying twice; None if both attempts failed."""
+        approach = self.p["approach_time_after_reset"] if run.spec.scene else self.p["approach_time"]
         for attempt in (1, 2):
             try:
                 return self._rollout(run, rollout_id, left, right, approach)
@@ -272,7 +296,7 @@ class Learner(Node):
                 self.get_logger().warning(f"rollout {rollout_id} attempt {attempt} failed: {exc}")
                 if "too fast" in str(exc):
                     approach *= 2.0
-        return float("nan")
+        return None
 
     def _wait(self, future, timeout: float, what: str):
         deadline = time.monotonic() + timeout
@@ -304,7 +328,10 @@ class Learner(Node):
         dt, _ = run.rollout_times()
         start = sec_to_time(self.sim_time + approach)
         goals = {}
-        for arm, path in (("left", left), ("right", right)):
+        for arm, proposed in (("left", left), ("right", right)):
+            # Exploration can push a sample out of the workspace (below the table top, say): the
+            # arm is commanded the nearest point inside it, and the reward scores what it executed.
+            path = np.clip(proposed, *self.bounds)
             q = run.orientation(arm)
             goal = ExecuteRollout.Goal()
             goal.rollout = CartesianRollout(
@@ -337,7 +364,7 @@ class Learner(Node):
         reward = self._call(self.reward_client, request, "/reward_evaluator/evaluate").reward
         if not reward.success:
             raise RolloutFailed(f"not scored: {reward.message}")
-        return float(reward.reward)
+        return reward
 
 
 def main(argv: list[str] | None = None) -> int:

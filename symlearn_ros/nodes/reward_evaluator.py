@@ -32,7 +32,7 @@ from symlearn_msgs.srv import EvaluateRollout
 
 from symlearn_ros.experiments.path_tasks import make_path_task, perturb_surface
 from symlearn_ros.nodes.common import IMAGE_QOS, Param, declare_parameters, points_to_array, run_node, time_to_sec
-from symlearn_ros.perception.towel_reward import towel_reward
+from symlearn_ros.perception.towel_reward import fit_rectangle, r_wrinkle, segment_towel, towel_reward
 from symlearn_ros.storage import confined_path, safe_name
 from symlearn_ros.tasks import check_task
 
@@ -133,15 +133,17 @@ class RewardEvaluator(Node):
             self.tasks[name] = task
         return self.tasks[name]
 
-    def _score_path(self, task_name: str, left: RolloutResult, right: RolloutResult) -> tuple[float, list[str], list[float]]:
+    def _score_path(self, task_name: str, left: RolloutResult, right: RolloutResult) -> tuple[float, dict[str, float], dict[str, float]]:
         task = self._path_task(task_name)
         xl, xr = points_to_array(left.executed_positions), points_to_array(right.executed_positions)
         if xl.shape != (task.n_steps, 3) or xr.shape != (task.n_steps, 3):
             raise ValueError(f"{task_name} needs {task.n_steps} executed positions per arm, got {len(xl)} and {len(xr)}")
         value = float(task.reward(xl, xr))
-        return value, [task.objective], [value]
+        mid = 0.5 * (xl + xr)
+        rms = float(np.sqrt(np.mean(np.sum((mid - task.reference) ** 2, axis=1)))) if task.objective == "midpoint" else float("nan")
+        return value, {task.objective: value}, {"midpoint_rms_error": rms}
 
-    def _score_towel(self, left: RolloutResult, right: RolloutResult, rollout_id: str) -> tuple[float, list[str], list[float]]:
+    def _score_towel(self, left: RolloutResult, right: RolloutResult, rollout_id: str) -> tuple[float, dict[str, float], dict[str, float]]:
         n = len(left.joint_accelerations) // 7
         if n == 0 or len(right.joint_accelerations) != 7 * n:
             raise ValueError("towel_fold needs the joint accelerations of both arms, with the same number of samples")
@@ -152,14 +154,22 @@ class RewardEvaluator(Node):
         if self.K is None:
             raise ValueError("no /camera/depth/camera_info received")
         total, terms = towel_reward(rgb, depth, self.K, acc)
+        mask = segment_towel(rgb)
+        fit = fit_rectangle(mask, depth, self.K)
+        metrics = {
+            "side_a": fit.a,
+            "side_b": fit.b,
+            "fill_ratio": fit.ratio,
+            "wrinkle_slope": -r_wrinkle(depth, mask, self.K, wrinkle_weight=1.0),
+            "frame_time": stamp,
+        }
         if self.p["save_images"]:
             self.rollout_dir.mkdir(parents=True, exist_ok=True)
             before = self._thumbnail_before(start)
             if before is not None:
                 cv2.imwrite(str(confined_path(self.rollout_dir, f"{rollout_id}_before.png")), cv2.cvtColor(before, cv2.COLOR_RGB2BGR))
             cv2.imwrite(str(confined_path(self.rollout_dir, f"{rollout_id}_after.png")), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
-        names = list(terms)
-        return float(total), names, [float(terms[k]) for k in names]
+        return float(total), terms, metrics
 
     def _on_evaluate(self, request: EvaluateRollout.Request, response: EvaluateRollout.Response) -> EvaluateRollout.Response:
         r = response.reward
@@ -173,9 +183,12 @@ class RewardEvaluator(Node):
             if not (request.left.success and request.right.success):
                 raise ValueError(f"the rollout failed: left: {request.left.message or 'ok'}; right: {request.right.message or 'ok'}")
             if task == "towel_fold":
-                r.reward, r.term_names, r.term_values = self._score_towel(request.left, request.right, r.rollout_id)
+                reward, terms, metrics = self._score_towel(request.left, request.right, r.rollout_id)
             else:
-                r.reward, r.term_names, r.term_values = self._score_path(task, request.left, request.right)
+                reward, terms, metrics = self._score_path(task, request.left, request.right)
+            r.reward = reward
+            r.term_names, r.term_values = list(terms), [float(v) for v in terms.values()]
+            r.metric_names, r.metric_values = list(metrics), [float(v) for v in metrics.values()]
             if not np.isfinite(r.reward):
                 raise ValueError(f"the reward is not finite ({r.reward})")
             r.success, r.message = True, "ok"

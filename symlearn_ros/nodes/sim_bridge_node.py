@@ -212,11 +212,9 @@ class SimBridge(Node):
                     next_tick = time.monotonic()  # fell behind: do not try to catch up
                 self._take_commands(max(delay, 0.0))
             with self.lock:
-                taus = []
-                hold = self.world.hold_torques()
-                for i in range(2):
-                    stale = self.world.time - self.command_time[i] > self.p["watchdog_timeout"]
-                    taus.append(hold[i] if stale else self.commands[i])
+                stale = [self.world.time - self.command_time[i] > self.p["watchdog_timeout"] for i in range(2)]
+                hold = self.world.hold_torques() if any(stale) else None
+                taus = [hold[i] if stale[i] else self.commands[i] for i in range(2)]
                 self.applied = list(self.world.step(taus[0], taus[1]))
             self.steps += 1
 

@@ -1,0 +1,218 @@
+"""README's main job: towel folding end to end through the node system.
+
+``symlearn main`` brings up every node on a private ROS domain (localhost
+only), lets the scripted teacher fold the towel a few times while the demo
+recorder records, learns with RSL and then with DL (for comparison) through
+the start-learning service, and writes a report folder: ``report.md`` with
+the table next to the paper's Table II, reward curves with 95 % CIs, the
+towel strip (start, after update 1, final) per strategy, the fold check of
+each final mean policy, and each run's own report. It prints where the
+report is. ``--quick`` runs a short protocol (for a smoke test).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from importlib import resources
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from symlearn_ros.client import record_demos, run_learning, system_params
+from symlearn_ros.launcher import NodeSystem, pick_domain_id
+from symlearn_ros.report import markdown_table, plot_reward_curves
+from symlearn_ros.run import mean_ci95
+
+#: Protocols: (demonstrations, updates, rollouts per update, rollouts reused).
+FULL = (5, 5, 12, 12)
+QUICK = (3, 2, 4, 4)
+STRATEGIES = ("RSL", "DL")
+SERVICES = ("/learner/start_learning", "/demo_recorder/start", "/sim_bridge/reset", "/reward_evaluator/evaluate")
+#: Relative tolerance of the folded towel's sides against A_r, B_r (the issue's "within 10 %").
+SIDE_TOLERANCE = 0.10
+
+
+class Progress:
+    """Prints one line per step with the elapsed wall time."""
+
+    def __init__(self) -> None:
+        self.t0 = time.monotonic()
+
+    def __call__(self, text: str) -> None:
+        print(f"[{time.monotonic() - self.t0:6.1f} s] {text}", flush=True)
+
+
+def _wait_for_services(client, system: NodeSystem, timeout: float = 120.0) -> None:
+    deadline = time.monotonic() + timeout
+    while True:
+        names = dict(client.node.get_service_names_and_types())
+        missing = [s for s in SERVICES if s not in names]
+        if not missing:
+            return
+        dead = system.dead()
+        if dead:
+            raise RuntimeError(f"{', '.join(dead)} exited at start:\n" + "\n".join(system.log_tail(d) for d in dead))
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"services {missing} did not come up within {timeout:.0f} s")
+        time.sleep(0.2)
+
+
+def flat_towel_slope() -> float:
+    """Wrinkle indicator (mean depth slope) of the flat, unfolded towel as the Kinect sees it."""
+    from sim_bridge.camera import KINECT_DEPTH_NOISE, KINECT_DROPOUT, VirtualKinect
+    from sim_bridge.towel_scene import TowelScene
+    from symlearn_ros.perception.towel_reward import r_wrinkle, segment_towel
+
+    camera = VirtualKinect(rng=np.random.default_rng(0), depth_noise=KINECT_DEPTH_NOISE, dropout=KINECT_DROPOUT)
+    scene = TowelScene(np.random.default_rng(0), camera=camera)
+    rgb, depth = scene.render()
+    return -r_wrinkle(depth, segment_towel(rgb), camera.K, wrinkle_weight=1.0)
+
+
+def _strip(images: dict[str, list[tuple[str, Path | None]]], path: Path) -> Path:
+    """One row per strategy of towel images (start, after update 1, final)."""
+    import matplotlib.pyplot as plt
+
+    rows = list(images)
+    cols = max(len(v) for v in images.values())
+    fig, axes = plt.subplots(len(rows), cols, figsize=(3.2 * cols, 2.6 * len(rows)), squeeze=False)
+    for r, name in enumerate(rows):
+        for c, (label, img_path) in enumerate(images[name]):
+            ax = axes[r][c]
+            ax.axis("off")
+            if img_path is not None and img_path.is_file():
+                img = cv2.cvtColor(cv2.imread(str(img_path)), cv2.COLOR_BGR2RGB)
+                h, w = img.shape[:2]
+                ax.imshow(img[h // 5 : 4 * h // 5, w // 5 : 4 * w // 5])
+            ax.set_title(f"{name}: {label}", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def write_report(out: Path, runs: dict[str, Path], seconds: float, protocol: tuple[int, int, int, int]) -> Path:
+    """The main job's report: table vs the paper, curves, strip, fold check."""
+    from symlearn_ros.perception.towel_reward import A_REF, B_REF
+
+    paper = json.loads(resources.files("symlearn_ros").joinpath("data/paper_tables.json").read_text())["table2"]["towel_fold"]
+    states = {name: json.loads((d / "state.json").read_text()) for name, d in runs.items()}
+    n_it = max(len(s["history"]) for s in states.values())
+    header = ["", "START"] + [f"{k} update{'s' if k > 1 else ''}" for k in range(1, n_it)]
+    rows, curves = [], []
+    for name, state in states.items():
+        h = state["history"]
+        rows.append([f"{name} ours"] + [f"{np.mean(r['rewards']):.2f} ± {np.std(r['rewards']):.2f}" for r in h])
+        if name in paper:
+            rows.append([f"{name} paper"] + [f"{m:.2f} ± {s:.2f}" for m, s in zip(paper[name]["mean"][:n_it], paper[name]["std"][:n_it])])
+        stats = np.array([mean_ci95(np.array(r["rewards"])) for r in h])
+        curves.append((name, np.arange(len(h)), stats[:, 0], stats[:, 1], stats[:, 2]))
+    plot_reward_curves(curves, out / "rewards.png", "towel_fold over the node system (mean and 95% CI of the rollouts)")
+    rollouts = out / "data" / "rollouts"
+    images = {}
+    for name, state in states.items():
+        rid = state["run_id"]
+        images[name] = [
+            ("start", rollouts / f"{rid}-i0000-r000_before.png"),
+            ("after update 1 (rollout 0)", rollouts / f"{rid}-i0001-r000_after.png"),
+            ("final mean policy", rollouts / f"{rid}-final-mean_after.png"),
+        ]
+    _strip(images, out / "towel_strip.png")
+    flat = flat_towel_slope()
+    fold_rows = []
+    for name, state in states.items():
+        final = state.get("final_mean") or {}
+        if not final.get("success"):
+            fold_rows.append([name, "rollout failed", "", "", "", ""])
+            continue
+        m = final["metrics"]
+        sides_ok = abs(m["side_a"] - A_REF) <= SIDE_TOLERANCE * A_REF and abs(m["side_b"] - B_REF) <= SIDE_TOLERANCE * B_REF
+        fold_rows.append(
+            [
+                name,
+                f"{final['reward']:.3f}",
+                f"{m['side_a']:.3f} x {m['side_b']:.3f}",
+                "yes" if sides_ok else "no",
+                f"{m['wrinkle_slope']:.4f}",
+                f"{m['fill_ratio']:.3f}",
+            ]
+        )
+    d, updates, rollouts_n, reuse = protocol
+    lines = [
+        "# Towel folding through the node system (main job)",
+        "",
+        f"Simulated dual-arm Baxter, {d} kinesthetic demonstrations by the scripted teacher, ProMPs with M = 15, h = 0.0167, "
+        f"{updates} updates of {rollouts_n} rollouts reusing the previous {reuse}, one seed; wall time {seconds / 60:.1f} min.",
+        "Rewards are R = R_acc + R_shape + R_wrinkle (eqs. 11-12) from the roof Kinect; 0 is best. "
+        "Ours: mean ± std over the rollouts of each iteration (the paper's statistic over its rollouts).",
+        "",
+        markdown_table(header, rows),
+        "",
+        "![rewards](rewards.png)",
+        "",
+        "## Towel (start, after update 1, final mean policy)",
+        "",
+        "![strip](towel_strip.png)",
+        "",
+        f"## Is the learned fold a fold? (reference A_r x B_r = {A_REF:.2f} x {B_REF:.2f} m, tolerance {SIDE_TOLERANCE:.0%}; "
+        f"flat unfolded towel's wrinkle slope {flat:.4f})",
+        "",
+        markdown_table(["strategy", "final mean-policy reward", "rectangle A x B [m]", "within 10 %", "wrinkle slope", "fill ratio"], fold_rows),
+        "",
+        "## Runs",
+        "",
+    ]
+    lines += [f"- {name}: [{runs[name].name}](data/runs/{runs[name].name}/report.md)" for name in runs]
+    path = out / "report.md"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the main job; returns the exit code."""
+    log = Progress()
+    protocol = QUICK if args.quick else FULL
+    n_demos, updates, rollouts, reuse = protocol
+    out = Path(args.out or Path("symlearn_data") / f"main-{time.strftime('%Y%m%d-%H%M%S')}").resolve()
+    data = out / "data"
+    domain = pick_domain_id()
+    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    params = system_params(data)
+    params["sim_bridge"].update(task="towel_fold", seed=args.seed)
+    system = NodeSystem(domain, out / "logs", params)
+    log(f"starting {len(system.nodes)} nodes on ROS_DOMAIN_ID={domain} (localhost only); logs in {out / 'logs'}")
+    system.start()
+    runs: dict[str, Path] = {}
+    from symlearn_msgs.srv import LearningStatus, StartLearning
+
+    from symlearn_ros.ros_client import RosClient, RosError
+
+    try:
+        with RosClient("symlearn_main") as client:
+            _wait_for_services(client, system)
+            log(f"nodes up; the teacher folds the towel {n_demos} times while the recorder records")
+            record_demos(client, "towel_fold", n_demos, seed=args.seed, log=log)
+            for strategy in STRATEGIES:
+                log(f"learning with {strategy}: {updates} updates x {rollouts} rollouts, reusing {reuse}")
+                request = StartLearning.Request(
+                    strategy=strategy, task="towel_fold", surface="plane", n_updates=updates, n_rollouts=rollouts, n_reuse=reuse, seed=args.seed
+                )
+                final, response = run_learning(client, request, timeout=3600.0, log=log)
+                status = client.call(LearningStatus, "/learner/status", LearningStatus.Request(run_id=response.run_id))
+                runs[strategy] = Path(status.run_dir)
+                if final.state != final.STATE_COMPLETED:
+                    raise RosError(f"{strategy} run ended as {final.state}: {final.message}")
+    except (RosError, RuntimeError) as exc:
+        print(f"main job failed: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        system.stop()
+    report = write_report(out, runs, time.monotonic() - log.t0, protocol)
+    log(f"done. Report: {report}")
+    return 0
