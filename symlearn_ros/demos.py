@@ -78,7 +78,7 @@ class TaskDemos:
 
 
 class BagRecorder:
-    """Streams ``/joint_states`` messages into a rosbag2 MCAP bag.
+    """Streams serialized ``/joint_states`` messages into a rosbag2 MCAP bag.
 
     Parameters
     ----------
@@ -90,21 +90,10 @@ class BagRecorder:
         self._writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
         self._writer.open()
         self._conn = self._writer.add_connection(JOINT_STATES_TOPIC, JOINT_STATE_TYPE, typestore=_TYPESTORE)
-        self._cls = _TYPESTORE.types[JOINT_STATE_TYPE]
-        self._header = _TYPESTORE.types["std_msgs/msg/Header"]
-        self._time = _TYPESTORE.types["builtin_interfaces/msg/Time"]
 
-    def write(self, stamp_ns: int, names: list[str], position: np.ndarray, velocity: np.ndarray, effort: np.ndarray) -> None:
-        """Append one joint state (stamp in ns of sim time)."""
-        header = self._header(stamp=self._time(sec=stamp_ns // 1_000_000_000, nanosec=stamp_ns % 1_000_000_000), frame_id="")
-        msg = self._cls(
-            header=header,
-            name=list(names),
-            position=np.asarray(position, dtype=np.float64),
-            velocity=np.asarray(velocity, dtype=np.float64),
-            effort=np.asarray(effort, dtype=np.float64),
-        )
-        self._writer.write(self._conn, stamp_ns, _TYPESTORE.serialize_cdr(msg, JOINT_STATE_TYPE))
+    def write_serialized(self, stamp_ns: int, data: bytes) -> None:
+        """Append one already serialized (CDR) JointState (stamp in ns of sim time)."""
+        self._writer.write(self._conn, stamp_ns, data)
 
     def close(self) -> None:
         """Finish the bag (writes the MCAP summary and metadata.yaml)."""

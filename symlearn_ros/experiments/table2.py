@@ -671,7 +671,8 @@ def _strip(path: Path, method: str, res: MethodResult, strip_at: Sequence[int]) 
     towel = np.any([segment_towel(rgb) for rgb in frames], axis=0)
     rows, cols = np.flatnonzero(towel.any(axis=1)), np.flatnonzero(towel.any(axis=0))
     crop = np.s_[max(rows[0] - 30, 0):rows[-1] + 30, max(cols[0] - 30, 0):cols[-1] + 30]
-    fig, axes = plt.subplots(1, len(frames), figsize=(3.6 * len(frames), 3.8))
+    height, width = towel[crop].shape
+    fig, axes = plt.subplots(1, len(frames), figsize=(3.4 * len(frames), 3.4 * height / width + 0.9), layout="constrained")
     for ax, rgb, k in zip(axes, frames, strip_at):
         a, b, slope = res.policy_shape[k, 0]
         when = "START" if k == 0 else f"after {k} update{'s' if k > 1 else ''}"
@@ -680,7 +681,6 @@ def _strip(path: Path, method: str, res: MethodResult, strip_at: Sequence[int]) 
         ax.set_xticks([])
         ax.set_yticks([])
     fig.suptitle(f"{method}: mean policy of run 0, roof camera (A_r × B_r = {100 * A_REF:.0f} × {100 * B_REF:.0f} cm)", fontsize=10)
-    fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
     return path

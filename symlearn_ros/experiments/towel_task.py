@@ -7,7 +7,10 @@ ProMPs of :data:`N_BASIS` = 15 basis functions per axis with width
 over :data:`DURATION` seconds; the paper's protocol of :data:`UPDATES` = 5
 updates of :data:`ROLLOUTS` = 12 rollouts, reusing the previous
 :data:`REUSE` = 12. The paper gives no KL bound; :data:`EPSILON` is the
-learner's default.
+learner's default. :data:`EXPLORATION` is the variance added to the weight
+covariance of the ProMPs fitted to the demonstrations (the initial
+exploration, chosen on the Table II study, see
+:mod:`symlearn_ros.experiments.table2`).
 
 Demonstrations
 --------------
@@ -18,6 +21,8 @@ function, through :func:`symlearn_ros.tasks.task_demos`.
 
 Scoring a rollout (:meth:`TowelTask.evaluate`)
 ----------------------------------------------
+0. Every point of both paths must lie in the robot configuration's
+   workspace box (``DualArmModel.workspace``), as the arm executor demands.
 1. IK of both arms' paths (:class:`~symlearn_ros.robot.ik.ArmIK`), the
    gripper held at its home rotation (pointing down), seeded from the
    configuration that grasps the towel's near corner (the IK of the corner
@@ -39,8 +44,9 @@ Scoring a rollout (:meth:`TowelTask.evaluate`)
    the roof Kinect (with depth noise and dropouts) renders it, and
    :func:`~symlearn_ros.perception.towel_reward.towel_reward` scores it.
 
-A rollout whose IK fails, whose reference exceeds a joint limit, or whose
-towel the camera does not find is *failed*: it is not executed (or cannot be
+A rollout with a point outside the workspace, whose IK fails, whose
+reference exceeds a joint limit, or whose towel the camera does not find is
+*failed*: it is not executed (or cannot be
 scored) and gets :data:`FAILURE_REWARD` with the reason, no exception.
 
 Why the reference and not a simulated execution
@@ -61,9 +67,13 @@ would add 0.3 s to the 0.7 s of a rollout; scoring the reference keeps a
 rollout cheaper and free of integrator details, at the price of an R_acc
 about 11 % smaller in magnitude than the node system's.
 
-The task does not apply the robot configuration's workspace box: its floor
-(z >= -0.195 m) lies above the grasped corners (z = -0.198 m, the particle
-centres of the towel on the table top).
+Workspace
+---------
+The robot configuration's workspace box has its floor at z >= -0.205 m, 5 mm
+under the table top (z = -0.200 m): the grasped corners (z = -0.198 m, the
+particle centres of the towel on the table) are inside it, and a rollout
+whose gripper would dip more than 5 mm into the table is failed, as the node
+system's arm executor refuses it.
 """
 
 from __future__ import annotations
@@ -76,7 +86,14 @@ import numpy as np
 from sim_bridge.camera import KINECT_DEPTH_NOISE, KINECT_DROPOUT, VirtualKinect
 from sim_bridge.cloth import Towel, TowelConfig
 from sim_bridge.towel_scene import FoldResult, TowelScene, demonstration_fold_paths
-from symlearn_ros.perception.towel_reward import TowelRewardConfig, reference_sides, towel_reward
+from symlearn_ros.perception.towel_reward import (
+    TowelRewardConfig,
+    fit_rectangle,
+    r_wrinkle,
+    reference_sides,
+    segment_towel,
+    towel_reward,
+)
 from symlearn_ros.robot.computed_torque import JointReference, TrajectoryLimitError
 from symlearn_ros.robot.ik import ArmIK, IKError
 from symlearn_ros.robot.model import ARMS, DualArmModel, check_arm
@@ -99,6 +116,10 @@ ROLLOUTS = 12
 REUSE = 12
 #: REPS KL bound (not given in the paper; the learner's default).
 EPSILON = 1.0
+#: Variance added to the ProMP weight covariance fitted to the demonstrations
+#: (``ProMP(min_variance=...)``) [m²]: the initial exploration of every
+#: strategy. PLACEHOLDER, set from the Table II measurements.
+EXPLORATION = 1e-4
 #: Deviation scale of the teacher's demonstrations (``demonstration_fold_paths``).
 DEMO_SPREAD = 1.0
 #: Reward of a failed rollout (IK failure, joint limit, towel not seen): below
@@ -167,6 +188,28 @@ class TowelRollout:
         return not self.failure
 
 
+@dataclass(frozen=True)
+class FoldShape:
+    """What the roof camera sees of a towel: its bounding rectangle and wrinkles.
+
+    Attributes
+    ----------
+    a, b : float
+        Long and short side of the towel's minimum-area bounding rectangle [m]
+        (``a >= b``), as eq. (12) measures them.
+    ratio : float
+        ``#rectangle pixels / #towel pixels`` (>= 1; 1.02-1.03 for a rectangle).
+    slope : float
+        The wrinkle indicator: the mean depth slope on the towel
+        (dimensionless; ``R_wrinkle = -wrinkle_weight * slope``).
+    """
+
+    a: float
+    b: float
+    ratio: float
+    slope: float
+
+
 class TowelTask:
     """Scores towel-fold rollouts like the node system (see the module docstring).
 
@@ -196,6 +239,8 @@ class TowelTask:
     n_steps : int
     duration, settle_time, dt : float
         ``dt`` is the rollout's sample period ``duration / (n_steps - 1)`` [s].
+    K : numpy.ndarray, shape (3, 3)
+        Intrinsics of the roof camera (:meth:`camera`).
     grasp : dict of str to numpy.ndarray, shape (7,)
         Joint positions [rad] of each arm with its gripper on its towel corner.
     rotation : dict of str to numpy.ndarray, shape (3, 3)
@@ -222,6 +267,7 @@ class TowelTask:
         self.settle_time = positive_float(settle_time, "settle_time", allow_zero=True)
         self.dt = self.duration / (self.n_steps - 1)
         self.camera_noise = bool(camera_noise)
+        self.K = VirtualKinect().K
         self._ik = {arm: ArmIK(self.model, arm) for arm in ARMS}
         self.rotation = {arm: self.model.fk(arm, self.model.config(arm).home)[1] for arm in ARMS}
         flat = Towel(self.towel, np.random.default_rng(0))
@@ -231,6 +277,56 @@ class TowelTask:
         self.cloth_times = np.linspace(0.0, self.duration, round(self.duration / CLOTH_DT) + 1)
 
     # ---------------------------------------------------------------- parts
+    def camera(self, rng: np.random.Generator) -> VirtualKinect:
+        """The roof Kinect that scores a rollout, its depth noise and dropouts (if ``camera_noise``) drawn from ``rng``."""
+        noise = {"depth_noise": KINECT_DEPTH_NOISE, "dropout": KINECT_DROPOUT} if self.camera_noise else {}
+        return VirtualKinect(rng=rng_or_error(rng), **noise)
+
+    def measure(self, rgb: np.ndarray, depth: np.ndarray) -> FoldShape:
+        """The towel's bounding rectangle and wrinkle indicator in a camera image.
+
+        Parameters
+        ----------
+        rgb : numpy.ndarray, shape (H, W, 3), uint8
+            Colour image.
+        depth : numpy.ndarray, shape (H, W)
+            Depth [m], NaN where invalid.
+
+        Returns
+        -------
+        FoldShape
+            Measured with the reward's segmentation, rectangle fit and
+            smoothing (:attr:`reward`), through the intrinsics :attr:`K`.
+
+        Raises
+        ------
+        ValueError
+            If no towel is seen or an image is malformed.
+        """
+        mask = segment_towel(rgb)
+        fit = fit_rectangle(mask, depth, self.K)
+        slope = -r_wrinkle(depth, mask, self.K, wrinkle_weight=1.0, smoothing=self.reward.smoothing,
+                           edge_margin=self.reward.edge_margin)
+        return FoldShape(fit.a, fit.b, fit.ratio, slope)
+
+    def flat_shape(self, rng: np.random.Generator | int) -> FoldShape:
+        """:meth:`measure` of the untouched towel lying flat (no motion), seen by :meth:`camera`.
+
+        Parameters
+        ----------
+        rng : numpy.random.Generator or int
+            Seeds the towel and the camera noise like :meth:`score`.
+
+        Returns
+        -------
+        FoldShape
+            The unfolded towel's sides (``size_x`` by ``size_y``) and the
+            wrinkle indicator of a flat towel under this camera's noise.
+        """
+        towel_rng, camera_rng = _generator(rng).spawn(2)
+        rgb, depth = TowelScene(towel_rng, self.towel, camera=self.camera(camera_rng), control_dt=CLOTH_DT).render()
+        return self.measure(rgb, depth)
+
     def plan(self, arm: str, path: object) -> JointReference:
         """Joint reference of one arm for its rollout path.
 
@@ -299,8 +395,7 @@ class TowelTask:
         grip_l = finite_array(grippers_left, "grippers_left", shape=(n, 3))
         grip_r = finite_array(grippers_right, "grippers_right", shape=(n, 3))
         towel_rng, camera_rng = _generator(rng).spawn(2)
-        noise = {"depth_noise": KINECT_DEPTH_NOISE, "dropout": KINECT_DROPOUT} if self.camera_noise else {}
-        camera = VirtualKinect(rng=camera_rng, **noise)
+        camera = self.camera(camera_rng)
         scene = TowelScene(towel_rng, self.towel, camera=camera, control_dt=CLOTH_DT)
         fold = scene.run_fold(grip_l, grip_r, self.duration, self.settle_time, snapshot_times)
         try:
@@ -312,7 +407,7 @@ class TowelTask:
     # ------------------------------------------------------------ rollouts
     def evaluate(self, left: object, right: object, rng: np.random.Generator | int,
                  snapshot_times: Sequence[float] = ()) -> TowelRollout:
-        """Score one rollout: IK, references, limits, cloth fold, images, reward.
+        """Score one rollout: workspace, IK, references, limits, cloth fold, images, reward.
 
         Parameters
         ----------
@@ -329,8 +424,9 @@ class TowelTask:
         Returns
         -------
         TowelRollout
-            With ``failure`` set and :data:`FAILURE_REWARD` if a point is out
-            of reach, a joint limit is exceeded or the towel is not found.
+            With ``failure`` set and :data:`FAILURE_REWARD` if a point is
+            outside the workspace or out of reach, a joint limit is exceeded
+            or the towel is not found.
 
         Raises
         ------
@@ -340,6 +436,12 @@ class TowelTask:
         """
         paths = {"left": finite_array(left, "left", shape=(self.n_steps, 3)),
                  "right": finite_array(right, "right", shape=(self.n_steps, 3))}
+        for arm in ARMS:
+            inside = self.model.workspace.contains(paths[arm])
+            if not inside.all():
+                i = int(np.argmin(inside))
+                return TowelRollout(FAILURE_REWARD, f"{arm} arm: point {i} {np.round(paths[arm][i], 3).tolist()} m "
+                                                    "is outside the configured workspace")
         references = {}
         for arm in ARMS:
             try:

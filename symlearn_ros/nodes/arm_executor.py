@@ -31,6 +31,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray
 from symlearn_msgs.action import ExecuteRollout
 
+from symlearn_ros.nodes.cdr import Float64ArrayCodec, JointStateCodec
 from symlearn_ros.nodes.common import CONTROL_QOS, Param, declare_parameters, points_to_array, run_node, time_to_sec
 from symlearn_ros.nodes.rt_loop import FastTake
 from symlearn_ros.robot.model import ARMS, DualArmModel, find_robot_dir
@@ -66,7 +67,7 @@ class ArmExecutor(Node):
         self.state: tuple[float, np.ndarray, np.ndarray] | None = None
         self.state_wall = 0.0
         self._index: np.ndarray | None = None
-        self._names_seen: list[str] = []
+        self._names_seen: list[str] = []  # the names of the last /joint_states (identity: the fast path)
 
         self.group = ReentrantCallbackGroup()
         self.pub_gripper = self.create_publisher(Bool, f"/{arm}/gripper_command", 10)
@@ -81,7 +82,9 @@ class ArmExecutor(Node):
         )
         # Control path on a hidden node that no executor spins (see rt_loop).
         self.rt_node = Node("_arm_executor_rt", namespace=self.get_namespace(), context=self.context)
-        self.sub_state = self.rt_node.create_subscription(JointState, "/joint_states", lambda _m: None, CONTROL_QOS)
+        self.sub_state = self.rt_node.create_subscription(JointState, "/joint_states", lambda _m: None, CONTROL_QOS, raw=True)
+        self.state_codec = JointStateCodec(self.model.joint_names)
+        self.effort_codec = Float64ArrayCodec(7)
         self.pub_effort = self.rt_node.create_publisher(Float64MultiArray, f"/{arm}_effort_controller/commands", CONTROL_QOS)
         self.fast = FastTake(self.rt_node, [self.sub_state])
         self.running = True
@@ -90,10 +93,9 @@ class ArmExecutor(Node):
         self.get_logger().info(f"{arm} arm executor ready: computed-torque control on /joint_states")
 
     # ---------------------------------------------------------------- loop
-    def _arm_state(self, msg: JointState) -> tuple[np.ndarray, np.ndarray] | None:
-        names = msg.name
-        if names != self._names_seen:
-            self._names_seen = list(names)
+    def _arm_state(self, names: list[str], pos: np.ndarray, vel: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        if names is not self._names_seen and names != self._names_seen:
+            self._names_seen = names
             try:
                 self._index = np.array([names.index(n) for n in self.joint_names])
             except ValueError:
@@ -102,7 +104,6 @@ class ArmExecutor(Node):
                 self.get_logger().error(f"/joint_states does not carry the {self.arm} arm's joints {missing}: not controlling")
         if self._index is None:
             return None
-        pos, vel = np.asarray(msg.position), np.asarray(msg.velocity)
         if pos.size != len(names) or vel.size != len(names):
             self.get_logger().error("/joint_states with position/velocity of the wrong length: ignored", throttle_duration_sec=5.0)
             return None
@@ -120,21 +121,19 @@ class ArmExecutor(Node):
                 raise
 
     def _run_loop(self) -> None:
-        out = Float64MultiArray()
         while self.running:
-            for _, msg in self.fast.take(0.1):
-                state = self._arm_state(msg)
+            for _, raw in self.fast.take(0.1):
+                t, names, pos, vel = self.state_codec.decode(raw)
+                state = self._arm_state(names, pos, vel)
                 if state is None:
                     continue
-                t = time_to_sec(msg.header.stamp)
                 with self.lock:
                     tau = self.executor_core.command(t, *state)
                     self.state = (t, state[0], state[1])
                     self.state_wall = time.monotonic()
                     if self.executor_core.done:
                         self.finished.set()
-                out.data = tau.tolist()
-                self.pub_effort.publish(out)
+                self.pub_effort.publish(self.effort_codec.encode(tau))
 
     # -------------------------------------------------------------- action
     def _check_goal(self, goal: ExecuteRollout.Goal) -> GoalResponse:

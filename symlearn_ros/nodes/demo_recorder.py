@@ -26,7 +26,8 @@ from symlearn_msgs.srv import DeleteDemo, ListDemos
 from visualization_msgs.msg import MarkerArray
 
 from symlearn_ros.demos import MIN_SAMPLES, BagRecorder, DemoRecording, DemoStore
-from symlearn_ros.nodes.common import LATCHED_QOS, Param, declare_parameters, run_node, time_to_sec
+from symlearn_ros.nodes.cdr import JointStateCodec
+from symlearn_ros.nodes.common import LATCHED_QOS, Param, declare_parameters, run_node
 from symlearn_ros.nodes.markers import path_markers
 from symlearn_ros.nodes.rt_loop import FastTake
 from symlearn_ros.robot.model import ARMS, DualArmModel, find_robot_dir
@@ -74,15 +75,17 @@ class DemoRecorder(Node):
     def _record_loop(self, fast: FastTake, rec: DemoRecording, bag: BagRecorder) -> None:
         period = 1.0 / self.p["sample_rate"]
         next_t = -np.inf
-        index = [self.model.joint_names.index(n) for n in rec.joint_names]
+        codec = JointStateCodec(rec.joint_names)
         while not self.stop_flag.is_set():
-            for _, msg in fast.take(0.05):
-                stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-                bag.write(stamp_ns, list(msg.name), msg.position, msg.velocity, msg.effort)
+            for _, raw in fast.take(0.05):
+                t, names, position, _ = codec.decode(raw)
+                bag.write_serialized(int(round(t * 1e9)), raw)  # the message exactly as it arrived
                 self.n_messages += 1
-                t = time_to_sec(msg.header.stamp)
-                if t + 1e-9 >= next_t and len(msg.position) == len(self.model.joint_names) and list(msg.name) == rec.joint_names:
-                    rec.add(t, np.asarray(msg.position)[index])
+                if t + 1e-9 >= next_t:
+                    if names != rec.joint_names or position.size != len(rec.joint_names):
+                        self.get_logger().error(f"/joint_states joints {names} do not match the robot's: sample ignored", throttle_duration_sec=5.0)
+                        continue
+                    rec.add(t, position)
                     next_t = t + period
 
     def _on_start(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
@@ -99,7 +102,7 @@ class DemoRecorder(Node):
                 return response
             rec = DemoRecording(name, task, list(self.model.joint_names))
             self.rt_node = Node("_demo_recorder_rt", context=self.context)
-            sub = self.rt_node.create_subscription(JointState, "/joint_states", lambda _m: None, RECORD_QOS)
+            sub = self.rt_node.create_subscription(JointState, "/joint_states", lambda _m: None, RECORD_QOS, raw=True)
             self.stop_flag.clear()
             self.n_messages = 0
             self.thread = threading.Thread(target=self._record_loop, args=(FastTake(self.rt_node, [sub]), rec, bag), daemon=True)

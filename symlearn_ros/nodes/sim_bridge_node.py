@@ -39,6 +39,7 @@ from symlearn_msgs.action import Demonstrate
 from symlearn_msgs.srv import ResetSim
 
 from sim_bridge.world import SimWorld
+from symlearn_ros.nodes.cdr import Float64ArrayCodec, JointStateCodec
 from symlearn_ros.nodes.common import CONTROL_QOS, IMAGE_QOS, LATCHED_QOS, Param, declare_parameters, run_node, sec_to_time
 from symlearn_ros.nodes.rt_loop import FastTake
 from symlearn_ros.robot.model import ARMS, DualArmModel, find_robot_dir
@@ -46,7 +47,7 @@ from symlearn_ros.robot.model import ARMS, DualArmModel, find_robot_dir
 PARAMS = [
     Param("mode", "lockstep", "lockstep (advance when both arms' commands arrived; deterministic) or realtime"),
     Param("control_rate", 500.0, "control rate [Hz]: one joint state out, one effort command per arm in"),
-    Param("physics_substeps", 2, "physics steps per control period"),
+    Param("physics_substeps", 1, "physics steps per control period (1: the 2 ms control period; the integrator is stable there, see sim_bridge.dynamics)"),
     Param("command_timeout", 0.5, "lockstep: wall seconds to wait for an arm's command before holding its last one"),
     Param("watchdog_timeout", 0.1, "sim seconds without a new command after which an arm is held (damped to rest)"),
     Param("clock_rate", 100.0, "rate of /clock messages [Hz of sim time]"),
@@ -97,14 +98,15 @@ class SimBridge(Node):
         # The control path lives on a hidden node that no executor spins (see rt_loop).
         self.rt_node = Node("_sim_bridge_rt", context=self.context)
         self.cmd_subs = [
-            self.rt_node.create_subscription(Float64MultiArray, f"/{arm}_effort_controller/commands", lambda _m: None, CONTROL_QOS)
+            self.rt_node.create_subscription(Float64MultiArray, f"/{arm}_effort_controller/commands", lambda _m: None, CONTROL_QOS, raw=True)
             for arm in ARMS
         ]
+        self.effort_codec = Float64ArrayCodec(7)
+        self.state_codec = JointStateCodec(self.model.joint_names)
         self.fast = FastTake(self.rt_node, self.cmd_subs)
         self.commands = [np.zeros(7), np.zeros(7)]
         self.command_time = [-np.inf, -np.inf]
         self.applied = [np.zeros(7), np.zeros(7)]
-        self.joint_msg = JointState(name=list(self.model.joint_names))
         self.running = True
         self.steps = 0
         self.holds = 0
@@ -119,12 +121,7 @@ class SimBridge(Node):
     def _publish_state(self) -> None:
         w = self.world
         stamp = sec_to_time(w.time)
-        msg = self.joint_msg
-        msg.header.stamp = stamp
-        msg.position = w.arms.q.tolist()
-        msg.velocity = w.arms.dq.tolist()
-        msg.effort = np.concatenate(self.applied).tolist()
-        self.pub_joints.publish(msg)
+        self.pub_joints.publish(self.state_codec.encode(stamp.sec, stamp.nanosec, w.arms.q, w.arms.dq, np.concatenate(self.applied)))
         period = max(1, round(1.0 / (self.p["clock_rate"] * w.control_dt)))
         if self.steps % period == 0:
             self.pub_clock.publish(Clock(clock=stamp))
@@ -159,8 +156,8 @@ class SimBridge(Node):
     def _take_commands(self, timeout: float) -> list[bool]:
         """Take queued commands; returns which arms sent one."""
         got = [False, False]
-        for index, msg in self.fast.take(timeout):
-            data = np.asarray(msg.data, dtype=float)
+        for index, raw in self.fast.take(timeout):
+            data = self.effort_codec.decode(raw)
             if data.shape != (7,) or not np.all(np.isfinite(data)):
                 self.get_logger().warning(
                     f"ignored a {ARMS[index]} effort command with {data.size} values (need 7 finite torques)",

@@ -1,0 +1,172 @@
+"""Node-system benchmark: lockstep speed, rollout execution quality and cost,
+and learning over ROS against the same learning without ROS.
+
+Run: ``PYTHONPATH=. .venv/bin/python benchmarks/bench_nodes.py [--updates 8 --rollouts 6]``
+
+Prints
+1. the lockstep real-time factor of sim_bridge + both arm executors at the
+   500 Hz control rate, and the CPU time per control step of each process;
+2. for typical ProMP rollouts of ``path_plane`` (sampled like the learner
+   samples them): the wall and sim time of a rollout (IK + approach +
+   execution + reward), the end-effector tracking RMS / max error per arm;
+3. a learning run over the node system (RSL on ``path_plane``) and the same
+   run replayed without ROS (same demonstrations, ProMPs, surface, seed: the
+   rollouts of iteration 0 are identical; the rewards then differ only by
+   what the robot executes), both curves in one plot (``--out``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from symlearn_ros.client import record_demos, run_learning, system_params
+from symlearn_ros.launcher import NodeSystem, pick_domain_id
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process [s]."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def lockstep_speed(system: NodeSystem, client, seconds: float = 6.0, control_rate: float = 500.0) -> None:
+    """Real-time factor and CPU per control step while the arms hold."""
+    client.sim_time(60)
+    time.sleep(2.0)
+    labels = ["sim_bridge", "left_arm_executor", "right_arm_executor"]
+    c0 = {k: cpu_seconds(system.nodes[k].pid) for k in labels}
+    t0, w0 = client.sim_time(), time.monotonic()
+    time.sleep(seconds)
+    t1, w1 = client.sim_time(), time.monotonic()
+    steps = (t1 - t0) * control_rate
+    print(f"lockstep, both arms at {control_rate:.0f} Hz: real-time factor {(t1 - t0) / (w1 - w0):.2f} ({steps / (w1 - w0):.0f} control steps/s; target >= 2)")
+    for k in labels:
+        print(f"  {k:20s} {(cpu_seconds(system.nodes[k].pid) - c0[k]) / steps * 1e6:6.0f} us CPU per control step")
+
+
+def rollouts(client, n: int, seed: int) -> None:
+    """Execute ``n`` sampled ProMP rollouts of path_plane and report quality and cost."""
+    from symlearn_msgs.action import ExecuteRollout
+    from symlearn_msgs.msg import CartesianRollout
+    from symlearn_msgs.srv import EvaluateRollout
+
+    from symlearn_ros.experiments.path_tasks import EXPLORATION, make_path_task
+    from symlearn_ros.nodes.common import array_to_points, sec_to_time
+    from symlearn_ros.promp import ProMP
+
+    task = make_path_task("path_plane")
+    left, right = task.demos(5, np.random.default_rng(seed))
+    rng = np.random.default_rng(seed + 1)
+    samples = {arm: ProMP(10, 0.02, min_variance=EXPLORATION).fit(d).sample(n, rng) for arm, d in (("left", left), ("right", right))}
+    dt = task.duration / (task.n_steps - 1)
+    walls, sims, errors = [], [], {"left": [], "right": []}
+    import threading
+
+    for k in range(n):
+        w0, t0 = time.monotonic(), client.sim_time()
+        start = sec_to_time(t0 + 2.0)
+        results = {}
+
+        def go(arm: str) -> None:
+            goal = ExecuteRollout.Goal()
+            goal.rollout = CartesianRollout(
+                rollout_id=f"bench-{k}", arm=arm, start_time=start, dt=dt, positions=array_to_points(samples[arm][k])
+            )
+            results[arm] = client.send_goal(ExecuteRollout, f"/{arm}/arm_executor/execute_rollout", goal, timeout=300)[1].result
+
+        threads = [threading.Thread(target=go, args=(arm,)) for arm in ("left", "right")]
+        [t.start() for t in threads]
+        [t.join() for t in threads]
+        reward = client.call(EvaluateRollout, "/reward_evaluator/evaluate", EvaluateRollout.Request(task="path_plane", left=results["left"], right=results["right"])).reward
+        walls.append(time.monotonic() - w0)
+        sims.append(client.sim_time() - t0)
+        for arm in ("left", "right"):
+            if results[arm].success:
+                errors[arm].append((results[arm].rms_tracking_error, results[arm].max_tracking_error))
+        print(f"  rollout {k}: {walls[-1]:.2f} s wall for {sims[-1]:.2f} s sim (2 s approach + {task.duration:.0f} s path), reward {reward.reward:.2f} ({reward.message})")
+    print(f"full rollout (IK + approach + execution + reward): median {np.median(walls):.2f} s wall, {np.median(sims):.2f} s sim")
+    for arm in ("left", "right"):
+        e = np.array(errors[arm]) * 1e3
+        if e.size:
+            print(f"  {arm:5s} tracking error over {len(e)} rollouts: RMS median {np.median(e[:, 0]):.3f} mm (worst {e[:, 0].max():.3f}), max {e[:, 1].max():.3f} mm (target RMS < 5 mm)")
+
+
+def learning_comparison(client, data: Path, out: Path, updates: int, n_rollouts: int, seed: int) -> None:
+    """RSL on path_plane over the node system, and the same run replayed without ROS."""
+    from symlearn_msgs.srv import LearningStatus, StartLearning
+
+    from symlearn_ros.demos import DemoStore
+    from symlearn_ros.experiments.path_tasks import make_path_task
+    from symlearn_ros.report import plot_reward_curves
+    from symlearn_ros.run import LearningRun, RunConfig, mean_ci95
+
+    request = StartLearning.Request(strategy="RSL", task="path_plane", surface="plane", n_updates=updates, n_rollouts=n_rollouts, seed=seed)
+    w0 = time.monotonic()
+    _final, response = run_learning(client, request, timeout=7200, log=lambda m: print("  " + m))
+    wall = time.monotonic() - w0
+    status = client.call(LearningStatus, "/learner/status", LearningStatus.Request(run_id=response.run_id))
+    node_state = json.loads((Path(status.run_dir) / "state.json").read_text())
+    cfg = RunConfig(**node_state["config"])
+    demos = DemoStore(data).load_task("path_plane", make_path_task("path_plane").n_steps)
+    task = make_path_task("path_plane")
+    with tempfile.TemporaryDirectory() as tmp:
+        replay = LearningRun.create(Path(tmp) / "replay", cfg, demos, "replay")
+        while not replay.finished:
+            proposal = replay.propose()
+            replay.complete(proposal, task.reward(proposal.left, proposal.right))
+        replay_hist = replay.history
+    node_hist = [h for h in node_state["history"]]
+    curves = []
+    for label, hist in (("node system (executed)", [np.array(h["rewards"]) for h in node_hist]), ("ROS-free (commanded)", [np.array(h.rewards) for h in replay_hist])):
+        stats = np.array([mean_ci95(r) for r in hist])
+        curves.append((label, np.arange(len(hist)), stats[:, 0], stats[:, 1], stats[:, 2]))
+    out.mkdir(parents=True, exist_ok=True)
+    plot_reward_curves(curves, out / "node_vs_rosfree.png", "RSL on path_plane: node system vs ROS-free, same seed")
+    print(f"learning over the node system: {updates} updates x {n_rollouts} rollouts in {wall / 60:.1f} min wall")
+    print("  iteration   node mean reward   ROS-free mean reward   difference")
+    for i, (a, b) in enumerate(zip(node_hist, replay_hist)):
+        na, nb = float(np.mean(a["rewards"])), float(np.mean(b.rewards))
+        print(f"  {i:9d}   {na:16.3f}   {nb:20.3f}   {na - nb:+10.3f}")
+    print(f"  plot: {out / 'node_vs_rosfree.png'}")
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--rollouts-only", type=int, default=4, help="sampled rollouts for the execution figures")
+    parser.add_argument("--updates", type=int, default=8, help="updates of the learning comparison (0 skips it)")
+    parser.add_argument("--rollouts", type=int, default=6, help="rollouts per update of the learning comparison")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", default="benchmarks/out", help="folder of the comparison plot")
+    args = parser.parse_args()
+    domain = pick_domain_id()
+    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    print(f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+    from symlearn_ros.ros_client import RosClient
+
+    with tempfile.TemporaryDirectory() as tmp:
+        data = Path(tmp) / "data"
+        system = NodeSystem(domain, Path(tmp) / "logs", system_params(data))
+        system.start()
+        try:
+            with RosClient("bench_nodes") as client:
+                lockstep_speed(system, client)
+                rollouts(client, args.rollouts_only, args.seed)
+                if args.updates > 0:
+                    record_demos(client, "path_plane", 5, seed=args.seed, log=lambda _m: None)
+                    learning_comparison(client, data, Path(args.out), args.updates, args.rollouts, args.seed)
+        finally:
+            system.stop()
+    print(f"load average after: {os.getloadavg()[0]:.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
