@@ -87,3 +87,24 @@ def test_bad_rollouts_are_rejected_and_the_arm_keeps_holding(model):
     with pytest.raises(ValueError, match="NaN"):
         ex.start(nan, 0.025, 1.0, 0.0, q)
     assert not ex.active
+
+
+def test_a_reset_during_a_rollout_aborts_it_and_the_arm_holds_where_it_was_put(model):
+    sim = DualArmSim(model)
+    ex = ArmRolloutExecutor(model, "left")
+    left, _ = _paths()
+    q, _ = sim.arm_state("left")
+    ex.start(left, 0.025, 1.0, 0.0, q)
+    t = 0.0
+    while t < 1.5:  # into the tracking phase
+        q, dq = sim.arm_state("left")
+        sim.step(ex.command(t, q, dq), np.zeros(7), DT_CONTROL)
+        t += DT_CONTROL
+    q_new = model.config("left").home + 0.1
+    sim.reset(q_new, None)  # teleport, as /sim_bridge/reset does
+    for _ in range(300):
+        q, dq = sim.arm_state("left")
+        sim.step(ex.command(t, q, dq), np.zeros(7), DT_CONTROL)
+        t += DT_CONTROL
+    assert not ex.active and "reset" in ex.failure
+    assert np.max(np.abs(sim.arm_state("left")[0] - q_new)) < 1e-3

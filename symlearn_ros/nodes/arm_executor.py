@@ -131,7 +131,7 @@ class ArmExecutor(Node):
                     tau = self.executor_core.command(t, *state)
                     self.state = (t, state[0], state[1])
                     self.state_wall = time.monotonic()
-                    if self.executor_core.done:
+                    if self.executor_core.done or self.executor_core.failure:
                         self.finished.set()
                 self.pub_effort.publish(self.effort_codec.encode(tau))
 
@@ -169,8 +169,11 @@ class ArmExecutor(Node):
             rotation = Rotation.from_quat(quat).as_matrix() if r.use_orientation else self.home_rotation
             with self.lock:
                 t_now, q_now, _ = self.state
+            # Plan (IK of every point) outside the lock: the control loop keeps answering meanwhile.
+            plan = self.executor_core.plan(points_to_array(r.positions), r.dt, time_to_sec(r.start_time), t_now, q_now, rotation)
+            with self.lock:
                 self.finished.clear()
-                self.executor_core.start(points_to_array(r.positions), r.dt, time_to_sec(r.start_time), t_now, q_now, rotation)
+                self.executor_core.begin(plan)
         except ValueError as exc:
             return self._fail(goal_handle, result, str(exc))
         feedback = ExecuteRollout.Feedback()
@@ -191,7 +194,10 @@ class ArmExecutor(Node):
                 feedback.progress = self.executor_core.progress(t)
             goal_handle.publish_feedback(feedback)
         with self.lock:
-            outcome = self.executor_core.outcome()
+            failure = self.executor_core.failure
+            outcome = None if failure else self.executor_core.outcome()
+        if outcome is None:
+            return self._fail(goal_handle, result, failure)
         if r.release_at_end:
             self.pub_gripper.publish(Bool(data=True))
         res = result.result

@@ -86,6 +86,9 @@ def run_node(factory: Callable[[], Node], name: str, doc: str, params: Sequence[
     if "-h" in user_args or "--help" in user_args:
         print_help(name, doc, params)
         return 0
+    # Control threads must get the interpreter within a fraction of a control
+    # period while another thread plans (IK) or serves: 1 ms instead of 5 ms.
+    sys.setswitchinterval(0.001)
     rclpy.init(args=args)
     # SIGTERM (from `symlearn up` or a supervisor) shuts down like Ctrl-C.
     signal.signal(signal.SIGTERM, lambda *_: rclpy.try_shutdown())

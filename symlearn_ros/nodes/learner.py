@@ -298,14 +298,23 @@ class Learner(Node):
                     approach *= 2.0
         return None
 
+    def _wait_sim_time(self, seconds: float) -> None:
+        """Block until the sim clock has advanced by ``seconds`` (at most ``service_timeout`` wall seconds)."""
+        if self.sim_time is None:
+            raise RolloutFailed("no /clock: is sim_bridge running?")
+        target = self.sim_time + seconds
+        deadline = time.monotonic() + self.p["service_timeout"]
+        while self.sim_time < target:
+            if time.monotonic() > deadline:
+                raise RolloutFailed(f"the sim clock did not advance by {seconds} s within {self.p['service_timeout']} s")
+            time.sleep(0.002)
+
     def _wait(self, future, timeout: float, what: str):
         deadline = time.monotonic() + timeout
         while not future.done():
             if time.monotonic() > deadline:
                 future.cancel()
                 raise RolloutFailed(f"{what}: no answer within {timeout:.0f} s")
-            if self.stop_requested.is_set() and "execute" in what:
-                pass
             time.sleep(0.002)
         if future.exception() is not None:
             raise RolloutFailed(f"{what}: {future.exception()}")
@@ -322,7 +331,7 @@ class Learner(Node):
             reset = self._call(self.reset_client, ResetSim.Request(task=spec.name, seed=run.config.seed), "/sim_bridge/reset")
             if not reset.success:
                 raise RolloutFailed(f"reset refused: {reset.message}")
-            time.sleep(0.05)  # a few control steps: the executors' holds re-latch at the reset pose
+            self._wait_sim_time(0.05)  # the executors see the reset pose (and re-latch their holds) before planning from it
         if self.sim_time is None:
             raise RolloutFailed("no /clock: is sim_bridge running?")
         dt, _ = run.rollout_times()

@@ -7,7 +7,7 @@ joint state:
 * **hold**: keep the joints where they are. If the arm is displaced by more
   than :data:`RELATCH_TOLERANCE` (the simulator was reset, a teacher moved
   it), the hold point re-latches to where the arm now is instead of pulling
-  it back.
+  it back. Computed-torque hold errors are ~1e-4 rad, far below it.
 * **approach**: a quintic joint motion
   (:class:`~symlearn_ros.robot.computed_torque.QuinticSegment`) from the
   measured state when the rollout arrived to the reference's state at the
@@ -38,7 +38,11 @@ from symlearn_ros.robot.model import DualArmModel, check_arm
 from symlearn_ros.validation import finite_array, positive_float
 
 #: Joint displacement [rad] beyond which a hold re-latches to the measured pose.
-RELATCH_TOLERANCE = 0.05
+RELATCH_TOLERANCE = 0.005
+#: Joint jump [rad] between two consecutive states that no motion can make
+#: (15 rad/s at 500 Hz): the arm was teleported (a simulator reset); a
+#: rollout in progress is aborted.
+TELEPORT_TOLERANCE = 0.03
 #: Duration [s] of the blend to rest after the last point.
 STOP_TIME = 0.5
 
@@ -82,6 +86,17 @@ class RolloutOutcome:
         return float(np.max(self.errors))
 
 
+@dataclass(frozen=True)
+class RolloutPlan:
+    """The controllers of one planned rollout (see :meth:`ArmRolloutExecutor.plan`)."""
+
+    approach: ComputedTorqueController
+    track: ComputedTorqueController
+    stop: ComputedTorqueController
+    targets: np.ndarray
+    sample_times: np.ndarray
+
+
 class ArmRolloutExecutor:
     """Hold / approach / track state machine of one arm (see module docstring).
 
@@ -104,6 +119,9 @@ class ArmRolloutExecutor:
         self._track: ComputedTorqueController | None = None
         self._stop: ComputedTorqueController | None = None
         self._targets = np.zeros((0, 3))
+        self._last_q: np.ndarray | None = None
+        #: Why the last rollout was aborted (None while it runs or after success).
+        self.failure: str | None = None
         self._sample_times = np.zeros(0)
         self._recorded: list[tuple[np.ndarray, np.ndarray]] = []
 
@@ -146,7 +164,31 @@ class ArmRolloutExecutor:
         rotation: object | None = None,
         dq_now: object | None = None,
     ) -> None:
-        """Plan a rollout: IK, approach, reference, limit checks.
+        """Plan a rollout and begin it (:meth:`plan` then :meth:`begin`); arguments as :meth:`plan`."""
+        self.begin(self.plan(positions, dt, start_time, now, q_now, rotation, dq_now))
+
+    def begin(self, plan: "RolloutPlan") -> None:
+        """Switch to a planned rollout (cheap: the control loop may hold a lock around it)."""
+        self._approach, self._track, self._stop = plan.approach, plan.track, plan.stop
+        self._targets = plan.targets
+        self._sample_times = plan.sample_times
+        self._recorded = []
+        self.failure = None
+
+    def plan(
+        self,
+        positions: object,
+        dt: float,
+        start_time: float,
+        now: float,
+        q_now: object,
+        rotation: object | None = None,
+        dq_now: object | None = None,
+    ) -> "RolloutPlan":
+        """Plan a rollout: IK, approach, reference, limit checks; changes nothing.
+
+        Planning takes tens of milliseconds (IK of every point); it reads no
+        state the control loop writes, so it can run beside the loop.
 
         Parameters
         ----------
@@ -171,6 +213,10 @@ class ArmRolloutExecutor:
             joint velocity/acceleration limit
             (:class:`~symlearn_ros.robot.computed_torque.TrajectoryLimitError`).
             The executor keeps holding; nothing changes.
+
+        Returns
+        -------
+        RolloutPlan
         """
         targets = finite_array(positions, "positions", shape=(None, 3), min_len=2)
         step = positive_float(dt, "dt")
@@ -205,10 +251,7 @@ class ArmRolloutExecutor:
                 reason = exc
         if stop is None:
             raise ValueError(f"the arm cannot come to rest after the last point: {reason}")
-        self._approach, self._track, self._stop = approach, track, stop
-        self._targets = targets
-        self._sample_times = t_start + step * np.arange(targets.shape[0])
-        self._recorded = []
+        return RolloutPlan(approach, track, stop, targets, t_start + step * np.arange(targets.shape[0]))
 
     def cancel(self) -> None:
         """Abandon the current rollout and hold where the arm is."""
@@ -218,6 +261,12 @@ class ArmRolloutExecutor:
     # -------------------------------------------------------------- control
     def command(self, t: float, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
         """Torques (7,) [N·m] for the measured state ``q``, ``dq`` at time ``t`` [s]."""
+        jumped = self._last_q is not None and float(np.max(np.abs(np.asarray(q) - self._last_q))) > TELEPORT_TOLERANCE
+        self._last_q = np.array(q, dtype=float)
+        if jumped and (self._track is not None or self._stop is not None):
+            if self._track is not None:
+                self.failure = "the arm was moved to another configuration (simulator reset) during the rollout"
+            self.cancel()
         if self._track is not None:
             if t < self._track.reference.t0:
                 return self._approach.command(t, q, dq)  # type: ignore[union-attr]

@@ -1,0 +1,51 @@
+"""The towel-folding scenario over real DDS: teacher demos, camera reward, RSL learning."""
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from sensor_msgs.msg import CameraInfo, Image
+from symlearn_msgs.msg import LearningProgress
+from symlearn_msgs.srv import LearningStatus, StartLearning
+
+from nodesys import node_system
+from symlearn_ros.client import record_demos, run_learning
+from symlearn_ros.nodes.common import IMAGE_QOS
+
+SERVICES = ("/learner/start_learning", "/demo_recorder/start", "/sim_bridge/reset", "/reward_evaluator/evaluate")
+
+
+@pytest.mark.timeout(600)
+def test_towel_fold_learning_over_dds_scores_from_the_camera(tmp_path):
+    params = {"sim_bridge": {"task": "towel_fold"}}
+    with node_system(tmp_path, params=params, wait_services=SERVICES) as (system, client):
+        frames, infos = [], []
+        client.subscribe(Image, "/camera/depth/image_raw", frames.append, IMAGE_QOS)
+        client.subscribe(CameraInfo, "/camera/depth/camera_info", infos.append, IMAGE_QOS)
+        record_demos(client, "towel_fold", 3, seed=0, log=lambda _m: None)
+        request = StartLearning.Request(strategy="RSL", task="towel_fold", surface="plane", n_updates=1, n_rollouts=3, n_reuse=3, seed=2)
+        final, response = run_learning(client, request, timeout=480, log=lambda _m: None)
+        assert final.state == LearningProgress.STATE_COMPLETED, final.message
+        run_dir = Path(client.call(LearningStatus, "/learner/status", LearningStatus.Request(run_id=response.run_id)).run_dir)
+        assert system.dead() == []
+    # REP 118 depth in metres with a consistent pinhole CameraInfo.
+    depth = frames[-1]
+    assert depth.encoding == "32FC1" and infos and infos[-1].k[0] > 0 and infos[-1].width == depth.width
+    d = np.frombuffer(depth.data, dtype=np.float32).reshape(depth.height, depth.width)
+    assert 1.0 < np.nanmedian(d) < 2.0 and np.isnan(d).any() is not None
+    state = json.loads((run_dir / "state.json").read_text())
+    assert len(state["history"]) == 2
+    for h in state["history"]:  # a failed rollout (e.g. exploration beyond a joint limit) is NaN and listed
+        rewards = np.array(h["rewards"])
+        assert sorted(h["failed"]) == np.flatnonzero(~np.isfinite(rewards)).tolist()
+        assert np.isfinite(rewards).sum() >= 2 and np.nanmax(rewards) < 0
+    final_mean = state["final_mean"]
+    assert final_mean["success"] and set(final_mean["terms"]) == {"acc", "shape", "wrinkle"}
+    assert final_mean["reward"] == pytest.approx(sum(final_mean["terms"].values()))
+    assert {"side_a", "side_b", "wrinkle_slope"} <= set(final_mean["metrics"])
+    after = tmp_path / "data" / "rollouts" / f"{response.run_id}-final-mean_after.png"
+    img = cv2.imread(str(after))
+    assert img is not None and img.shape == (480, 640, 3)
+    assert (run_dir / "report.md").read_text().count("final mean policy") == 1
