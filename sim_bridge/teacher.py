@@ -25,6 +25,9 @@ from symlearn_ros.robot.model import ARMS, DualArmModel
 from symlearn_ros.tasks import task_demos, task_spec
 from symlearn_ros.validation import positive_int
 
+#: Largest demonstration set a plan may be drawn from (all ``count`` paths are generated to pick one).
+MAX_DEMOS = 1000
+
 
 @dataclass(frozen=True)
 class TeachPlan:
@@ -73,10 +76,10 @@ class Teacher:
         Raises
         ------
         ValueError
-            Unknown task, ``index >= count``, or a demonstration the arms cannot
+            Unknown task, ``index >= count``, ``count > MAX_DEMOS``, or a demonstration the arms cannot
             reach (the IK error names the point).
         """
-        n = positive_int(count, "count", minimum=2)
+        n = positive_int(count, "count", minimum=2, maximum=MAX_DEMOS)
         i = positive_int(index, "index", minimum=0, maximum=n - 1)
         spec = task_spec(task)
         left, right = task_demos(task, n, np.random.default_rng(int(seed)))

@@ -95,17 +95,16 @@ class SimWorld:
         ValueError
             Unknown task, bad indices, unreachable start or joint limits.
         """
+        # Everything is checked and built before anything changes: a refused reset leaves the world as it was.
         spec = task_spec(task) if task else None
-        self._plan = None
-        self.gripper_open = {arm: False for arm in ARMS}
-        self.scene = None
+        scene = None
         if spec is not None and spec.scene == "towel":
             camera = VirtualKinect(
                 rng=np.random.default_rng(self.seed + 1),
                 depth_noise=KINECT_DEPTH_NOISE if self.camera_noise else 0.0,
                 dropout=KINECT_DROPOUT if self.camera_noise else 0.0,
             )
-            self.scene = TowelScene(np.random.default_rng([self.seed, int(seed) & 0xFFFFFFFF]), camera=camera, control_dt=CLOTH_DT)
+            scene = TowelScene(np.random.default_rng([self.seed, int(seed) & 0xFFFFFFFF]), camera=camera, control_dt=CLOTH_DT)
         if q is not None:
             q_left, q_right = self.model.split(finite_array(q, "joint_positions", shape=(14,)))
             what = "arms at the given joint positions"
@@ -113,15 +112,18 @@ class SimWorld:
             plan = self.teacher.plan(task, seed, demo_index, demo_count)
             q_left, q_right = plan.q_left[0], plan.q_right[0]
             what = f"arms at the start of demonstration {demo_index} of {demo_count} (seed {seed})"
-        elif self.scene is not None:
-            corners = self.scene.towel.positions[self.scene.towel.corner_indices]
+        elif scene is not None:
+            corners = scene.towel.positions[scene.towel.corner_indices]
             grasp = self.teacher.grasp_configuration({"left": corners[0], "right": corners[1]})
             q_left, q_right = grasp["left"], grasp["right"]
             what = "grippers on the towel's near corners"
         else:
             q_left, q_right = self.model.split(self.model.home())
             what = "arms at home"
-        self.arms.reset(q_left, q_right)
+        self.arms.reset(q_left, q_right)  # checks the joint limits before it changes the arms
+        self._plan = None
+        self.gripper_open = {arm: False for arm in ARMS}
+        self.scene = scene
         self.task = task
         self._cloth_clock = 0.0
         if self.scene is not None:

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import yaml
 from rosbags.rosbag2 import Writer
 from rosbags.rosbag2.enums import StoragePlugin
 from rosbags.typesys import Stores, get_typestore
@@ -38,6 +39,38 @@ DEMO_VERSION = 1
 MIN_SAMPLES = 20
 
 _TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+#: First and last bytes of a complete MCAP file (a truncated one lacks the trailing magic).
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+def bag_problem(bag: Path) -> str:
+    """Why the rosbag2 bag folder ``bag`` is unusable ("" if it looks complete).
+
+    Cheap checks, no message is read: ``metadata.yaml`` parses (safely) and
+    names its files; each is a plain name inside the folder and an MCAP file
+    with both magic markers (a recorder killed mid-write leaves neither the
+    metadata nor the trailing magic).
+    """
+    try:
+        info = yaml.safe_load((Path(bag) / "metadata.yaml").read_text())
+        files = info["rosbag2_bagfile_information"]["relative_file_paths"]
+        if not isinstance(files, list) or not files:
+            return "bag metadata lists no files"
+    except (OSError, yaml.YAMLError, KeyError, TypeError, UnicodeDecodeError) as exc:
+        return f"bag metadata is missing or unreadable ({type(exc).__name__})"
+    for name in files:
+        try:
+            path = confined_path(bag, str(name))
+            size = path.stat().st_size
+            with open(path, "rb") as fh:
+                head = fh.read(len(MCAP_MAGIC))
+                fh.seek(max(size - len(MCAP_MAGIC), 0))
+                tail = fh.read()
+        except (OSError, ValueError) as exc:
+            return f"bag file {name!r} is missing or not allowed ({exc})"
+        if head != MCAP_MAGIC or tail != MCAP_MAGIC or size < 2 * len(MCAP_MAGIC):
+            return f"bag file {name!r} is truncated or not MCAP"
+    return ""
 
 
 @dataclass
@@ -138,8 +171,17 @@ class DemoStore:
         self.root.mkdir(parents=True, exist_ok=True)
 
     def partial_dir(self, name: str) -> Path:
-        """Folder of a recording in progress."""
-        return self.root / f".{safe_name(name, 'demo name')}.partial"
+        """Folder of a recording in progress.
+
+        Raises
+        ------
+        ValueError
+            If ``name`` is not a plain name or the folder is a symbolic link.
+        """
+        path = self.root / f".{safe_name(name, 'demo name')}.partial"
+        if path.is_symlink():
+            raise ValueError(f"{path} is a symbolic link; refusing to use it")
+        return path
 
     def begin(self, name: str) -> BagRecorder:
         """Create the partial folder of a new recording and its bag.
@@ -229,8 +271,8 @@ class DemoStore:
             If there is no such demonstration.
         """
         path = confined_path(self.root, name)
-        if not path.is_dir():
-            raise ValueError(f"no demo named {name!r}")
+        if path.is_symlink() or not path.is_dir():
+            raise ValueError(f"no demo named {name!r}" + (" (it is a symbolic link)" if path.is_symlink() else ""))
         shutil.rmtree(path)
 
     def next_name(self, task: str) -> str:
@@ -253,24 +295,31 @@ class DemoStore:
                 continue
             if not path.is_dir():
                 continue
+            if path.is_symlink():  # never followed: it could lead out of the data directory
+                if not task or path.name.startswith(task + "_"):
+                    out.append(DemoInfo(path.name, "", 0, 0.0, "", problem="is a symbolic link; not used"))
+                continue
             try:
                 data = self._read(path)
-            except ValueError as exc:
+                if task and str(data["task"]) != task:
+                    continue
+                t = np.asarray(data["t"], dtype=float).reshape(-1)
+                info = DemoInfo(path.name, str(data["task"]), int(t.size), float(t[-1] - t[0]) if t.size else 0.0, str(path / "bag"))
+            except (ValueError, KeyError, TypeError, IndexError) as exc:
                 if not task or path.name.startswith(task + "_"):
-                    out.append(DemoInfo(path.name, "", 0, 0.0, str(path / "bag"), problem=str(exc)))
+                    what = str(exc) if isinstance(exc, ValueError) else f"{path / 'demo.npz'} lacks or has a malformed field {exc}"
+                    out.append(DemoInfo(path.name, "", 0, 0.0, str(path / "bag"), problem=what))
                 continue
-            if task and str(data["task"]) != task:
-                continue
-            t = data["t"]
-            out.append(DemoInfo(path.name, str(data["task"]), int(t.size), float(t[-1] - t[0]), str(path / "bag")))
+            info.problem = bag_problem(path / "bag")  # a damaged recording is reported and not used
+            out.append(info)
         return out
 
     def _read(self, path: Path) -> dict[str, np.ndarray]:
         data = read_npz(path / "demo.npz")
         if str(data.get("format", "")) != DEMO_FORMAT:
             raise ValueError(f"{path / 'demo.npz'} is not a symlearn demo")
-        if int(data["version"]) != DEMO_VERSION:
-            raise ValueError(f"{path / 'demo.npz'} has version {int(data['version'])}, expected {DEMO_VERSION}")
+        if "version" not in data or data["version"].shape != () or int(data["version"]) != DEMO_VERSION:
+            raise ValueError(f"{path / 'demo.npz'} has version {data.get('version')!r}, expected {DEMO_VERSION}")
         return data
 
     def load(self, name: str) -> dict[str, np.ndarray]:
@@ -316,14 +365,19 @@ class DemoStore:
                 right = finite_array(data["ee_right"], f"demo {info.name!r} right path", shape=(t.size, 3))
                 if t.size < MIN_SAMPLES:
                     raise ValueError(f"demo {info.name!r} has only {t.size} samples")
-            except (ValueError, KeyError) as exc:
-                problems.append(f"demo {info.name!r} skipped: {exc}")
+                if np.any(np.diff(t) <= 0):
+                    raise ValueError(f"demo {info.name!r} has non-increasing time stamps")
+                quat = [finite_array(data[f"quat_{arm}"], f"demo {info.name!r} {arm} orientation", shape=(None, 4), min_len=1)[0] for arm in ("left", "right")]
+                if not all(abs(np.linalg.norm(qa) - 1.0) < 1e-3 for qa in quat):
+                    raise ValueError(f"demo {info.name!r} orientations are not unit quaternions")
+            except (ValueError, KeyError, TypeError, IndexError) as exc:
+                problems.append(f"demo {info.name!r} skipped: {exc}" if isinstance(exc, ValueError) else f"demo {info.name!r} skipped: missing or malformed {exc}")
                 continue
             grid = np.linspace(t[0], t[-1], n_steps)
             lefts.append(np.stack([np.interp(grid, t, left[:, d]) for d in range(3)], axis=1))
             rights.append(np.stack([np.interp(grid, t, right[:, d]) for d in range(3)], axis=1))
             names.append(info.name)
-            quats.append((data["quat_left"][0], data["quat_right"][0]))
+            quats.append(tuple(quat))
         if len(names) < 2:
             detail = "; ".join(problems) or "none recorded"
             raise ValueError(f"task {task!r} needs at least 2 usable demos, found {len(names)} ({detail})")

@@ -56,7 +56,8 @@ from symlearn_ros.promp import ProMP
 from symlearn_ros.reps import DEFAULT_COV_SHARE, BatchREPS, check_cov_share, check_epsilon
 from symlearn_ros.surfaces import SURFACE_KINDS, Surface, surface_from_params
 from symlearn_ros.symmetrize import symmetrize_promp
-from symlearn_ros.validation import covariance, finite_array, positive_int, rng_or_error
+from symlearn_ros.storage import write_npz_atomic
+from symlearn_ros.validation import covariance, finite_array, positive_float, positive_int, rng_or_error
 
 #: Strategy names.
 STRATEGIES = ("DL", "SL", "RSL")
@@ -408,33 +409,27 @@ class Strategy:
         target = Path(path)
         if target.suffix != ".npz":
             target = target.with_name(target.name + ".npz")
-        tmp = target.with_name(target.name + ".tmp")
-        with open(tmp, "wb") as fh:
-            np.savez(
-                fh,
-                format=np.array(FILE_FORMAT),
-                version=np.array(FILE_VERSION),
-                header=np.array(json.dumps(header)),
-                **arrays,
-            )
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, target)
-        return target
+        return write_npz_atomic(target, format=np.array(FILE_FORMAT), version=np.array(FILE_VERSION), header=np.array(json.dumps(header)), **arrays)
 
     @staticmethod
     def _read(path: str | os.PathLike[str]) -> tuple[dict, dict[str, np.ndarray]]:
+        from symlearn_ros.storage import read_npz
+
         try:
-            data = np.load(path, allow_pickle=False)
-        except (OSError, ValueError) as exc:
+            data = read_npz(path)  # missing, truncated or not an archive: ValueError (never pickle)
+        except ValueError as exc:
             raise ValueError(f"cannot read strategy checkpoint {path}: {exc}") from exc
-        with data:
-            if "format" not in data or str(data["format"]) != FILE_FORMAT:
-                raise ValueError(f"{path} is not a {FILE_FORMAT} file")
+        if "format" not in data or str(data["format"]) != FILE_FORMAT:
+            raise ValueError(f"{path} is not a {FILE_FORMAT} file")
+        try:
             if int(data["version"]) != FILE_VERSION:
                 raise ValueError(f"{path} has version {int(data['version'])}; this library reads version {FILE_VERSION}")
             header = json.loads(str(data["header"]))
-            arrays = {k: data[k] for k in data.files if k not in ("format", "version", "header")}
+        except (KeyError, TypeError) as exc:
+            raise ValueError(f"{path} lacks or has a malformed checkpoint field: {exc}") from exc
+        if not isinstance(header, dict):
+            raise ValueError(f"{path} has a malformed checkpoint header")
+        arrays = {k: v for k, v in data.items() if k not in ("format", "version", "header")}
         return header, arrays
 
     @classmethod
@@ -447,6 +442,13 @@ class Strategy:
             If the file is not a strategy checkpoint or is inconsistent.
         """
         header, arrays = cls._read(path)
+        try:
+            return cls._from_checkpoint(path, header, arrays)
+        except (KeyError, TypeError, AttributeError, IndexError) as exc:
+            raise ValueError(f"{path} is an inconsistent strategy checkpoint: {type(exc).__name__}: {exc}") from exc
+
+    @classmethod
+    def _from_checkpoint(cls, path: str | os.PathLike[str], header: dict, arrays: dict[str, np.ndarray]) -> "Strategy":
         kinds = {"DL": DL, "SL": SL, "RSL": RSL}
         if header.get("strategy") not in kinds:
             raise ValueError(f"{path}: unknown strategy {header.get('strategy')!r}")
@@ -480,8 +482,14 @@ class Strategy:
         state = header.get("rng_state")
         if state is None:
             return None
-        bit_gen = getattr(np.random, state["bit_generator"])()
-        bit_gen.state = state
+        try:
+            # Only numpy's bit generators: a name read from a file never picks an arbitrary callable.
+            if state["bit_generator"] not in ("PCG64", "PCG64DXSM", "Philox", "SFC64", "MT19937"):
+                raise ValueError(f"unknown bit generator {state['bit_generator']!r}")
+            bit_gen = getattr(np.random, state["bit_generator"])()
+            bit_gen.state = state
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"{path} holds a malformed generator state: {exc}") from exc
         return np.random.Generator(bit_gen)
 
     def __repr__(self) -> str:
@@ -597,7 +605,12 @@ class RSL(Strategy):
         Initial mean surface ``rho_0``.
     surface_cov : array_like, shape (P, P)
         Initial covariance ``Sigma_rho`` of the surface parameters
-        (``SURFACE_MIN_VARIANCE`` is added to its diagonal).
+        (``surface_min_variance`` is added to its diagonal).
+    surface_min_variance : float
+        Variance floor of the surface parameters (default
+        :data:`SURFACE_MIN_VARIANCE`, chosen on Table I). A task whose second
+        arm must start where it holds something (the towel's corner) wants a
+        small one: every sampled surface moves the mirrored start.
     epsilon, reuse, cov_share, n_steps, n_runs
         As :class:`Strategy`.
     """
@@ -610,6 +623,7 @@ class RSL(Strategy):
         surface: Surface,
         surface_cov: object,
         *,
+        surface_min_variance: float = SURFACE_MIN_VARIANCE,
         epsilon: float = DEFAULT_EPSILON,
         reuse: int = DEFAULT_REUSE,
         cov_share: float = DEFAULT_COV_SHARE,
@@ -620,7 +634,8 @@ class RSL(Strategy):
             raise ValueError(f"surface must be a Surface, got {type(surface).__name__}")
         mean_w, cov_w = _promp_block(promp_left, "promp_left")
         rho = surface.params
-        s_rho = covariance(surface_cov, "surface_cov", rho.size) + SURFACE_MIN_VARIANCE * np.eye(rho.size)
+        floor = positive_float(surface_min_variance, "surface_min_variance", allow_zero=True)
+        s_rho = covariance(surface_cov, "surface_cov", rho.size) + floor * np.eye(rho.size)
         n, p = mean_w.size, rho.size
         cov = np.zeros((n + p, n + p))
         cov[:n, :n] = cov_w
@@ -675,8 +690,9 @@ def make_strategy(
 
     DL needs ``promp_right``; SL ``surface``; RSL ``surface`` and
     ``surface_cov``. ``settings`` are ``epsilon``, ``reuse``, ``cov_share``,
-    ``n_steps``, ``n_runs``.
+    ``n_steps``, ``n_runs`` and, used by RSL only, ``surface_min_variance``.
     """
+    rsl_only = {"surface_min_variance": settings.pop("surface_min_variance")} if "surface_min_variance" in settings else {}
     if name == "DL":
         if promp_right is None:
             raise ValueError("DL needs promp_right")
@@ -688,5 +704,5 @@ def make_strategy(
     if name == "RSL":
         if surface is None or surface_cov is None:
             raise ValueError("RSL needs a surface and surface_cov")
-        return RSL(promp_left, surface, surface_cov, **settings)  # type: ignore[arg-type]
+        return RSL(promp_left, surface, surface_cov, **rsl_only, **settings)  # type: ignore[arg-type]
     raise ValueError(f"name must be one of {STRATEGIES}, got {name!r}")

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from symlearn_ros.storage import read_npz, write_npz_atomic
 from symlearn_ros.validation import covariance, finite_array, positive_float, positive_int, rng_or_error
 
 #: Format tag and version written by :meth:`ProMP.save`.
@@ -397,25 +398,19 @@ class ProMP:
         target = Path(path)
         if target.suffix != ".npz":
             target = target.with_name(target.name + ".npz")
-        tmp = target.with_name(target.name + ".tmp")
-        with open(tmp, "wb") as fh:
-            np.savez(
-                fh,
-                format=np.array(FILE_FORMAT),
-                version=np.array(FILE_VERSION),
-                n_basis=np.array(self.n_basis),
-                width=np.array(self.width),
-                n_dims=np.array(self.n_dims),
-                ridge=np.array(self.ridge),
-                min_variance=np.array(self.min_variance),
-                obs_noise=np.array(self.obs_noise),
-                mean_w=self.mean_w,
-                cov_w=self.cov_w,
-            )
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, target)
-        return target
+        return write_npz_atomic(
+            target,
+            format=np.array(FILE_FORMAT),
+            version=np.array(FILE_VERSION),
+            n_basis=np.array(self.n_basis),
+            width=np.array(self.width),
+            n_dims=np.array(self.n_dims),
+            ridge=np.array(self.ridge),
+            min_variance=np.array(self.min_variance),
+            obs_noise=np.array(self.obs_noise),
+            mean_w=self.mean_w,
+            cov_w=self.cov_w,
+        )
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> "ProMP":
@@ -428,12 +423,12 @@ class ProMP:
             or its arrays are inconsistent.
         """
         try:
-            data = np.load(path, allow_pickle=False)
-        except (OSError, ValueError) as exc:
+            data = read_npz(path)  # missing, truncated or not an archive: ValueError (never pickle)
+        except ValueError as exc:
             raise ValueError(f"cannot read ProMP file {path}: {exc}") from exc
-        with data:
-            if "format" not in data or str(data["format"]) != FILE_FORMAT:
-                raise ValueError(f"{path} is not a {FILE_FORMAT} file")
+        if "format" not in data or str(data["format"]) != FILE_FORMAT:
+            raise ValueError(f"{path} is not a {FILE_FORMAT} file")
+        try:
             version = int(data["version"])
             if version != FILE_VERSION:
                 raise ValueError(f"{path} has ProMP file version {version}; this library reads version {FILE_VERSION}")
@@ -445,7 +440,10 @@ class ProMP:
                 min_variance=float(data["min_variance"]),
                 obs_noise=float(data["obs_noise"]),
             )
-            return promp.with_distribution(data["mean_w"], data["cov_w"])
+            mean_w, cov_w = data["mean_w"], data["cov_w"]
+        except (KeyError, TypeError) as exc:
+            raise ValueError(f"{path} lacks or has a malformed ProMP field: {exc}") from exc
+        return promp.with_distribution(mean_w, cov_w)
 
     def __repr__(self) -> str:
         return f"ProMP(n_basis={self.n_basis}, width={self.width}, n_dims={self.n_dims})"

@@ -7,6 +7,7 @@ time-out: services, actions, topic waits and the sim clock.
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -51,10 +52,16 @@ class RosClient:
         self._thread.start()
 
     def _spin(self) -> None:
-        try:
-            self.executor.spin()
-        except Exception:  # noqa: BLE001 - shutdown races end the spin thread quietly
-            pass
+        # rclpy re-raises a callback's exception out of spin(); one bad callback (a subscriber's
+        # bug, a malformed message) must not silently stop every other call, wait and topic.
+        while self.context.ok():
+            try:
+                self.executor.spin()
+                return
+            except Exception as exc:  # noqa: BLE001 - shutdown races end the spin thread quietly
+                if not self.context.ok():
+                    return
+                print(f"RosClient: a callback raised {type(exc).__name__}: {exc}; still spinning", file=sys.stderr)
 
     def _on_clock(self, msg: Clock) -> None:
         self._sim_time = time_to_sec(msg.clock)

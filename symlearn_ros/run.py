@@ -39,7 +39,7 @@ from symlearn_ros.demos import TaskDemos
 from symlearn_ros.estimation import ESTIMATORS, RECOMMENDED_PARSIMONY, estimate_surface, select_surface
 from symlearn_ros.learning import STRATEGIES, Proposal, Strategy, make_strategy
 from symlearn_ros.promp import ProMP
-from symlearn_ros.storage import write_json_atomic
+from symlearn_ros.storage import confined_path, write_json_atomic
 from symlearn_ros.surfaces import Surface, surface_from_params
 from symlearn_ros.tasks import TaskSpec, check_task, task_spec
 
@@ -50,6 +50,8 @@ SURFACES = ("auto", "plane", "sphere", "cylinder", "composed")
 MAX_UPDATES = 10_000
 MAX_ROLLOUTS = 1_000
 MAX_EPSILON = 100.0
+#: What a readable state.json must hold.
+_STATE_KEYS = ("run_id", "config", "demos", "surface", "n_params", "history", "next_index", "status", "checkpoint", "orientation_left", "orientation_right")
 
 
 @dataclass(frozen=True)
@@ -72,8 +74,8 @@ class RunConfig:
         ------
         ValueError
             Naming the first bad field: unknown strategy/task/surface, counts
-            out of range, epsilon not in (0, 100], a composed surface for a
-            task it cannot describe.
+            out of range, a negative seed, epsilon not in (0, 100], a
+            composed surface for a task it cannot describe.
         """
         if self.strategy not in STRATEGIES:
             raise ValueError(f"strategy must be one of {', '.join(STRATEGIES)}, got {self.strategy!r}")
@@ -87,6 +89,8 @@ class RunConfig:
         ):
             if not isinstance(value, (int, np.integer)) or not low <= value <= high:
                 raise ValueError(f"{name} must be an integer in [{low}, {high}], got {value!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or not 0 <= self.seed < 2**63:
+            raise ValueError(f"seed must be an integer in [0, 2^63), got {self.seed!r}")
         eps = float(self.epsilon)
         if not np.isfinite(eps) or eps < 0 or eps > MAX_EPSILON:
             raise ValueError(f"epsilon must be in (0, {MAX_EPSILON}] (0 selects the task default), got {self.epsilon!r}")
@@ -203,6 +207,7 @@ class LearningRun:
             epsilon=cfg.epsilon,
             reuse=cfg.n_reuse,
             n_steps=spec.n_steps,
+            surface_min_variance=spec.surface_min_variance,
         )
         run_dir = Path(run_dir)
         (run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
@@ -242,14 +247,23 @@ class LearningRun:
             state = json.loads(path.read_text())
         except (OSError, ValueError) as exc:
             raise ValueError(f"no readable run in {run_dir}: {exc}") from exc
-        if state.get("format") != RUN_FORMAT or state.get("version") != RUN_VERSION:
+        if not isinstance(state, dict) or state.get("format") != RUN_FORMAT or state.get("version") != RUN_VERSION:
             raise ValueError(f"{path} is not a {RUN_FORMAT} v{RUN_VERSION} file")
-        checkpoint = Path(run_dir) / "checkpoints" / state["checkpoint"]
-        strategy = Strategy.load(checkpoint)
-        rng = Strategy.load_rng(checkpoint)
-        if rng is None:
-            raise ValueError(f"{checkpoint} holds no generator state")
-        return cls(Path(run_dir), state, strategy, rng)
+        missing = [k for k in _STATE_KEYS if k not in state]
+        if missing:
+            raise ValueError(f"{path} is incomplete: no {', '.join(missing)}")
+        try:
+            # The checkpoint named in the file must be a plain name inside the run's checkpoints folder.
+            checkpoint = confined_path(Path(run_dir) / "checkpoints", state["checkpoint"])
+            strategy = Strategy.load(checkpoint)
+            rng = Strategy.load_rng(checkpoint)
+            if rng is None:
+                raise ValueError(f"{checkpoint} holds no generator state")
+            run = cls(Path(run_dir), state, strategy, rng)
+            run.next_index, run.history  # noqa: B018 - malformed entries fail here, not in the worker
+        except (KeyError, TypeError, AttributeError) as exc:
+            raise ValueError(f"{path} is malformed: {type(exc).__name__}: {exc}") from exc
+        return run
 
     # -------------------------------------------------------------- state
     @property

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from symlearn_ros.experiments import path_tasks
-from symlearn_ros.learning import DEFAULT_EPSILON, DEFAULT_REUSE
+from symlearn_ros.learning import DEFAULT_EPSILON, DEFAULT_REUSE, SURFACE_MIN_VARIANCE
 
 TASK_NAMES = (*path_tasks.TASK_NAMES, "towel_fold")
 
@@ -32,6 +32,8 @@ class TaskSpec:
     exploration : float
         Variance [m²] added to the weight covariance fitted to the demonstrations
         (the initial exploration).
+    surface_min_variance : float
+        RSL's variance floor of the surface parameters.
     n_steps : int
         Samples of a trajectory (uniform in phase).
     duration : float
@@ -52,6 +54,7 @@ class TaskSpec:
     n_basis: int
     width: float
     exploration: float
+    surface_min_variance: float
     n_steps: int
     duration: float
     surface: str
@@ -79,6 +82,7 @@ def task_spec(name: str) -> TaskSpec:
             towel_task.N_BASIS,
             towel_task.WIDTH,
             towel_task.EXPLORATION,
+            towel_task.SURFACE_MIN_VARIANCE,
             towel_task.N_STEPS,
             towel_task.DURATION,
             "plane",
@@ -89,7 +93,7 @@ def task_spec(name: str) -> TaskSpec:
         )
     task = path_tasks.make_path_task(name)
     return TaskSpec(
-        name, 10, 0.02, path_tasks.EXPLORATION, task.n_steps, task.duration, task.surface_kind, DEFAULT_EPSILON, DEFAULT_REUSE, "", False
+        name, 10, 0.02, path_tasks.EXPLORATION, SURFACE_MIN_VARIANCE, task.n_steps, task.duration, task.surface_kind, DEFAULT_EPSILON, DEFAULT_REUSE, "", False
     )
 
 

@@ -101,10 +101,10 @@ def test_a_path_into_the_table_is_refused_like_the_arm_executor_does():
     task = TowelTask()
     left, right = reference_fold_path(N_STEPS)
     low = right.copy()
-    low[:, 2] -= 0.01 * np.sin(np.linspace(0.0, np.pi, N_STEPS))  # 1 cm into the table mid-motion
+    low[:, 2] -= 0.01 * np.linspace(1.0, 0.0, N_STEPS)  # starts 1 cm under the corner: 8 mm into the table
     out = task.evaluate(left, low, 0)
     assert out.reward == FAILURE_REWARD and out.fold is None
-    assert out.failure.startswith("right arm: point") and "outside the configured workspace" in out.failure
+    assert out.failure.startswith("right arm: point 0 ") and "outside the configured workspace" in out.failure
 
 
 # --------------------------------------------------------------- the claims

@@ -32,6 +32,50 @@ rollouts, averaged over the seeds) is the quantity comparable with the
 paper's ±. The mean-policy reward is stored as ``policy_mean`` /
 ``policy_std``.
 
+Choices left open by the paper (measured on this study, 3 seeds)
+-----------------------------------------------------------------
+* Exploration :data:`~symlearn_ros.experiments.towel_task.EXPLORATION` =
+  1e-6 m² (see there): the teacher's variability alone already makes grips
+  slip, and every larger value only added slipped and failed rollouts
+  (START mean rollout reward DL / RSL: -5.8 / -10.3 at 1e-6, -7.1 / -10.5 at
+  1e-5, -9.1 / -12.7 at 1e-4).
+* ``epsilon = 1`` (the learner's default): 2 did not change the comparison
+  (after 5 updates DL -3.3 / RSL -7.3, against -3.9 / -6.6).
+* ``cov_share`` = the learner's default: 0.5 raised the covariance step of
+  an update from about 0.02 to 0.07 and left the rollouts as they were (the
+  KL-bounded M-step of :mod:`symlearn_ros.reps` cannot shrink a 45- to
+  49-dimensional covariance much in 5 updates).
+* RSL's surface covariance: the per-demonstration covariance of
+  :func:`~symlearn_ros.estimation.estimate_surface`, as in Table I. The
+  covariance of the estimate instead (divided by the number of
+  demonstrations) removed RSL's START failures (the right gripper mirrored
+  into the table by a tilted plane: 17 % to 0 %) but not its slips: START
+  -8.2, after 1 update -5.4 (DL -5.1), after 5 -6.5 (DL -3.9). With, in
+  addition, RSL's surface variance floor lowered from 1e-4 to 1e-6 (a
+  diagnostic with :data:`~symlearn_ros.learning.SURFACE_MIN_VARIANCE`
+  patched): -6.7 (DL -5.8), -5.6 (DL -5.1), -5.7 (DL -3.9), still behind.
+* Images: the mean policy's fold (what the policy has learned), not the
+  best rollout's (the luckiest draw of the exploration and the scene).
+
+Why RSL trails DL on this towel (measured; ``table2.md`` has the numbers)
+------------------------------------------------------------------------
+Both methods keep exploring as much as at START: the KL-bounded M-step
+hardly shrinks the covariance in 5 updates (above), while the paper's
+rollouts converge to a ± of 0.03-0.09. The towel loses a grip when the
+hands part by more than about 2.4 cm over its 30 cm edge, and RSL explores
+exactly that direction harder: its right gripper mirrors the left one's
+lateral deviations (2 σ on the distance between the hands instead of DL's
+√2 σ) and, above all, follows the sampled plane. Its right gripper starts a
+median 24 mm from the corner it holds (DL: 0.8 mm), 16 mm even with the
+per-demonstration covariance dropped, from the
+:data:`~symlearn_ros.learning.SURFACE_MIN_VARIANCE` floor alone (1 cm on the
+offset, 0.6° on the normal, a 0.4-0.7 m lever arm). With 1e-6 exploration,
+the share of START samples stretching the edge by more than 24 mm is 20 %
+for DL, 26 % for SL, 43 % for RSL. RSL's rollouts that keep the towel score
+as well as DL's or better; REPS answers the slips by moving RSL's plane
+towards the left arm (the hands 1-3 cm closer than the edge after 5
+updates), which slackens the mean policy's fold and wrinkles it.
+
 Common random numbers: rollout ``r`` of iteration ``k`` of run ``i`` is
 scored with the same towel (grip strengths) and camera noise for both
 methods, so their difference is not blurred by the scene's randomness.
@@ -54,8 +98,9 @@ Command line::
 writes ``table2.json`` (DESIGN.md §6 schema, like ``table1.json``),
 ``table2.md`` (ours next to the paper's), ``rewards_towel_fold.png`` (Fig. 9
 style: mean rollout reward and mean-policy reward, 95 % CI over the seeds,
-and the paper's values) and ``towel_strip_<method>.png`` (the roof camera's colour image of the mean
-policy's fold of run 0 at START, after the first update and at the end).
+and the paper's values) and ``towel_strip_<method>.png`` (the roof camera's
+colour image of the mean policy's fold of run 0 at START, after the first
+update and at the end).
 """
 
 from __future__ import annotations
@@ -353,7 +398,7 @@ def run_study(config: Config, workers: int = 2, progress: bool = True) -> StudyR
     strategies = {
         m: make_strategy(m, setup.promp_left, setup.promp_right, setup.surface, setup.surface_cov,
                          epsilon=config.epsilon, reuse=config.reuse, cov_share=config.cov_share,
-                         n_steps=towel_task.N_STEPS, n_runs=b)
+                         n_steps=towel_task.N_STEPS, n_runs=b, surface_min_variance=towel_task.SURFACE_MIN_VARIANCE)
         for m in METHODS
     }
     rngs = {m: [_rng(config, LEARN_STREAM, STRATEGIES.index(m), i) for i in range(b)] for m in METHODS}
@@ -367,10 +412,11 @@ def run_study(config: Config, workers: int = 2, progress: bool = True) -> StudyR
         extra = [Job(None, None, (config.seed, FLAT_STREAM, i)) for i in range(b)]
         extra.append(Job(*reference_fold_path(towel_task.N_STEPS), (config.seed, REFERENCE_STREAM)))
         for k in range(u + 1):
-            proposals = {m: s.propose_batch(r, rngs[m]) for m, s in strategies.items()}
+            # Slot j < r: rollout j; slot r: the mean policy. The same streams for both methods.
+            proposals = {m: strategy.propose_batch(r, rngs[m]) for m, strategy in strategies.items()}
             jobs = list(extra) if k == 0 else []
-            for m, s in strategies.items():
-                mean_left, mean_right = s.mean_trajectories_batch()
+            for m, strategy in strategies.items():
+                mean_left, mean_right = strategy.mean_trajectories_batch()
                 p = proposals[m]
                 for i in range(b):
                     jobs += [Job(p.left[i, j], p.right[i, j], (config.seed, SCORE_STREAM, i, k, j)) for j in range(r)]
@@ -378,16 +424,16 @@ def run_study(config: Config, workers: int = 2, progress: bool = True) -> StudyR
                                     keep_image=i == 0 and k in config.strip_at))
             scores = run_jobs(jobs)
             if k == 0:
-                flat, reference = [s.shape for s in scores[:b]], scores[b]
+                flat, reference = [x.shape for x in scores[:b]], scores[b]
                 scores = scores[b + 1:]
             for n, m in enumerate(METHODS):
                 res = results[m]
                 block = scores[n * b * (r + 1):(n + 1) * b * (r + 1)]
                 for i in range(b):
                     runs, mean = block[i * (r + 1):i * (r + 1) + r], block[i * (r + 1) + r]
-                    res.rollout[k, i] = [s.reward for s in runs]
-                    res.slipped[k, i] = [s.slipped for s in runs]
-                    res.failed[k, i] = [bool(s.failure) for s in runs]
+                    res.rollout[k, i] = [x.reward for x in runs]
+                    res.slipped[k, i] = [x.slipped for x in runs]
+                    res.failed[k, i] = [bool(x.failure) for x in runs]
                     res.policy[k, i] = mean.reward
                     res.policy_shape[k, i] = _shape_row(mean)
                     if mean.rgb is not None:
@@ -405,6 +451,14 @@ def _std(values: np.ndarray) -> np.ndarray:
 
 
 def _summary(res: MethodResult, at: list[int]) -> dict:
+    """A method's ``table2.json`` entry (DESIGN.md §6 keys first; lists over the iterations 0 .. updates).
+
+    ``mean``/``std`` at ``at`` and ``curve_mean``/``curve_std``: each iteration's mean rollout reward over the
+    seeds; ``rollout_spread``: the std over an iteration's rollouts, mean over the seeds; ``policy_mean``/
+    ``policy_std``: the mean policy's reward; ``kept_mean``: mean reward of the rollouts that kept the towel
+    (None if none did); ``slipped``/``failed``: shares of the rollouts; ``final_policy``: the final mean
+    policies' rectangle sides and wrinkle indicator per seed.
+    """
     means = res.rollout.mean(axis=2)  # (updates + 1, seeds): each iteration's mean rollout reward
     return {
         "at": at,
@@ -415,6 +469,7 @@ def _summary(res: MethodResult, at: list[int]) -> dict:
         "rollout_spread": res.rollout.std(axis=2, ddof=1).mean(axis=1).tolist(),
         "policy_mean": res.policy.mean(axis=1).tolist(),
         "policy_std": _std(res.policy).tolist(),
+        "kept_mean": [float(x[c].mean()) if c.any() else None for x, c in zip(res.rollout, ~(res.slipped | res.failed))],
         "slipped": res.slipped.mean(axis=(1, 2)).tolist(),
         "failed": res.failed.mean(axis=(1, 2)).tolist(),
         "final_policy": {name: res.policy_shape[-1, :, j].tolist() for j, name in enumerate(("a", "b", "slope"))},
@@ -542,12 +597,17 @@ def _yes(flag: bool) -> str:
     return "yes" if flag else "**no**"
 
 
+def _p(value: float) -> str:
+    return f"{value:.2g}" if value < 0.01 else f"{value:.2f}"
+
+
 def build_markdown(doc: dict, total_seconds: float) -> str:
     """``table2.md``: our table next to the paper's, diagnostics and the claims."""
     proto, settings = doc["protocol"], doc["settings"]
     methods = doc["scenarios"][SCENARIO]
     paper = doc["paper"][SCENARIO]
     at = next(iter(methods.values()))["at"]
+    n_iter = len(next(iter(methods.values()))["curve_mean"])
     header = ["method", "source"] + ["START" if a == 0 else f"{a} update{'s' if a > 1 else ''}" for a in at]
     lines = [
         "# Table II: reward while learning to fold a towel",
@@ -571,34 +631,39 @@ def build_markdown(doc: dict, total_seconds: float) -> str:
         "",
         "## Per iteration (ours)",
         "",
-        "| method | quantity | " + " | ".join(str(k) for k in range(len(next(iter(methods.values()))["curve_mean"]))) + " |",
-        "|---|---|" + "---|" * len(next(iter(methods.values()))["curve_mean"]),
+        "| method | quantity | " + " | ".join(map(str, range(n_iter))) + " |",
+        "|---|---|" + "---|" * n_iter,
     ]
     for m, res in methods.items():
-        lines.append(f"| {m} | mean policy | " + " | ".join(_fmt(a, b) for a, b in zip(res["policy_mean"], res["policy_std"])) + " |")
-        lines.append(f"| {m} | rollout spread | " + " | ".join(f"{v:.2f}" for v in res["rollout_spread"]) + " |")
-        lines.append(f"| {m} | grip slipped | " + " | ".join(f"{100 * v:.0f} %" for v in res["slipped"]) + " |")
-        lines.append(f"| {m} | failed (workspace, IK, limits) | " + " | ".join(f"{100 * v:.0f} %" for v in res["failed"]) + " |")
+        rows = {
+            "mean policy": [_fmt(a, b) for a, b in zip(res["policy_mean"], res["policy_std"])],
+            "rollout spread": [f"{v:.2f}" for v in res["rollout_spread"]],
+            "rollouts that kept the towel": ["—" if v is None else f"{v:.2f}" for v in res["kept_mean"]],
+            "grip slipped": [f"{100 * v:.0f} %" for v in res["slipped"]],
+            "failed (workspace, IK, limits)": [f"{100 * v:.0f} %" for v in res["failed"]],
+        }
+        lines += [f"| {m} | {label} | " + " | ".join(cells) + " |" for label, cells in rows.items()]
     c = doc["claims"]
     refs = doc["references"]
     rf = refs["reference_fold"]
     lines += [
         "",
         "*mean policy*: reward of the policy mean (no exploration), mean ± std over the seeds; *rollout spread*: "
-        "std over an iteration's rollouts, mean over the seeds; *grip slipped*: share of the rollouts that lost "
-        f"the towel; *failed*: not executed, reward {towel_task.FAILURE_REWARD:g}.",
+        "std over an iteration's rollouts, mean over the seeds; *rollouts that kept the towel*: mean reward of the "
+        "rollouts (all seeds) that were executed and whose grips held; *grip slipped*: share of the rollouts that "
+        f"lost the towel; *failed*: not executed, reward {towel_task.FAILURE_REWARD:g}.",
         "",
         "## The paper's claims on our study",
         "",
         "| claim | RSL − DL, rollouts (p) | RSL − DL, mean policy (p) | holds |",
         "|---|---|---|---|",
-        f"| START (paper: RSL behind) | {c['start']['difference']:+.2f} ({c['start']['p']:.2g}) | "
-        f"{c['start']['policy_difference']:+.2f} ({c['start']['policy_p']:.2g}) | — |",
+        f"| START (paper: RSL behind) | {c['start']['difference']:+.2f} ({_p(c['start']['p'])}) | "
+        f"{c['start']['policy_difference']:+.2f} ({_p(c['start']['policy_p'])}) | — |",
         f"| RSL ahead after the first update | {c['after_first_update']['difference']:+.2f} "
-        f"({c['after_first_update']['p']:.2g}) | {c['after_first_update']['policy_difference']:+.2f} "
-        f"({c['after_first_update']['policy_p']:.2g}) | {_yes(c['rsl_ahead_after_first_update'])} |",
-        f"| RSL ahead at the end | {c['end']['difference']:+.2f} ({c['end']['p']:.2g}) | "
-        f"{c['end']['policy_difference']:+.2f} ({c['end']['policy_p']:.2g}) | {_yes(c['rsl_ahead_at_end'])} |",
+        f"({_p(c['after_first_update']['p'])}) | {c['after_first_update']['policy_difference']:+.2f} "
+        f"({_p(c['after_first_update']['policy_p'])}) | {_yes(c['rsl_ahead_after_first_update'])} |",
+        f"| RSL ahead at the end | {c['end']['difference']:+.2f} ({_p(c['end']['p'])}) | "
+        f"{c['end']['policy_difference']:+.2f} ({_p(c['end']['policy_p'])}) | {_yes(c['rsl_ahead_at_end'])} |",
         "",
         "*p*: one-sided Welch t-test of \"RSL better than DL\" over the seeds.",
         "",

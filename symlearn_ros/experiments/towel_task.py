@@ -21,15 +21,17 @@ function, through :func:`symlearn_ros.tasks.task_demos`.
 
 Scoring a rollout (:meth:`TowelTask.evaluate`)
 ----------------------------------------------
-0. Every point of both paths must lie in the robot configuration's
-   workspace box (``DualArmModel.workspace``), as the arm executor demands.
 1. IK of both arms' paths (:class:`~symlearn_ros.robot.ik.ArmIK`), the
    gripper held at its home rotation (pointing down), seeded from the
    configuration that grasps the towel's near corner (the IK of the corner
    from the home pose: where the arm is when the rollout starts).
 2. Joint references (:class:`~symlearn_ros.robot.computed_torque.JointReference`,
    the rollout's samples ``DURATION / (N_STEPS - 1)`` apart) and their check
-   against the joint velocity and acceleration limits.
+   against the joint velocity and acceleration limits; then every point of
+   both paths must lie in the robot configuration's workspace box
+   (``DualArmModel.workspace``, see "Workspace" below), as the arm executor
+   demands (it checks the box first; the outcome, a failed rollout, is the
+   same, only the reason named differs when both checks fail).
 3. ``R_acc`` from the references' accelerations at the rollout's sample
    times, left arm then right arm (N, 14): what the arm executor records
    (``a_cmd`` at every sample time) but for the feedback terms of its
@@ -39,7 +41,9 @@ Scoring a rollout (:meth:`TowelTask.evaluate`)
    reference, so the towel sees what the robot does, not the commanded
    Cartesian path. The corners start where the towel lies; a rollout that
    starts away from them drags them there in the first cloth step (a
-   demonstration starts on them; learned rollouts start within millimetres).
+   demonstration starts on them, DL's rollouts within millimetres; RSL's
+   right gripper, mirrored through a sampled plane, starts a median 24 mm
+   away on the Table II study, see :mod:`symlearn_ros.experiments.table2`).
 5. Both grippers open at the end, the towel settles for :data:`SETTLE_TIME`,
    the roof Kinect (with depth noise and dropouts) renders it, and
    :func:`~symlearn_ros.perception.towel_reward.towel_reward` scores it.
@@ -118,11 +122,21 @@ REUSE = 12
 EPSILON = 1.0
 #: Variance added to the ProMP weight covariance fitted to the demonstrations
 #: (``ProMP(min_variance=...)``) [m²]: the initial exploration of every
-#: strategy. PLACEHOLDER, set from the Table II measurements.
-EXPLORATION = 1e-4
+#: strategy beyond the teacher's own variability (1 mm per weight, 0.4 mm per
+#: trajectory point). The teacher's variability alone already loses the towel
+#: (18 % of the demonstrations slip a grip). Measured on the Table II study
+#: (3 seeds, START rollouts, DL / RSL): 1e-6: 17 % / 44 % slipped, 0 % / 17 %
+#: failed; 1e-5: 28 % / 42 % slipped, 0 % / 19 % failed; 1e-4: 19 % / 36 %
+#: slipped and 17 % / 36 % failed (joint limits, gripper into the table), DL's
+#: failures rising to 42 % while learning. More exploration only costs rollouts.
+EXPLORATION = 1e-6
+#: Variance floor of RSL's surface parameters (see :class:`~symlearn_ros.learning.RSL`):
+#: small, because the right gripper starts where the mirrored left start lands and it
+#: holds the towel's corner there (the Table I value, 1e-4, puts it 16 mm off on average).
+SURFACE_MIN_VARIANCE = 1e-6
 #: Deviation scale of the teacher's demonstrations (``demonstration_fold_paths``).
 DEMO_SPREAD = 1.0
-#: Reward of a failed rollout (IK failure, joint limit, towel not seen): below
+#: Reward of a failed rollout (outside the workspace, IK failure, joint limit, towel not seen): below
 #: every executed fold measured (the worst, crumpled folds with a slipped grip,
 #: score -11 to -15.5).
 FAILURE_REWARD = -20.0
@@ -436,18 +450,18 @@ class TowelTask:
         """
         paths = {"left": finite_array(left, "left", shape=(self.n_steps, 3)),
                  "right": finite_array(right, "right", shape=(self.n_steps, 3))}
-        for arm in ARMS:
-            inside = self.model.workspace.contains(paths[arm])
-            if not inside.all():
-                i = int(np.argmin(inside))
-                return TowelRollout(FAILURE_REWARD, f"{arm} arm: point {i} {np.round(paths[arm][i], 3).tolist()} m "
-                                                    "is outside the configured workspace")
         references = {}
         for arm in ARMS:
             try:
                 references[arm] = self.plan(arm, paths[arm])
             except (IKError, TrajectoryLimitError) as exc:
                 return TowelRollout(FAILURE_REWARD, f"{arm} arm: {exc}")
+        for arm in ARMS:
+            inside = self.model.workspace.contains(paths[arm])
+            if not inside.all():
+                i = int(np.argmin(inside))
+                return TowelRollout(FAILURE_REWARD, f"{arm} arm: point {i} {np.round(paths[arm][i], 3).tolist()} m "
+                                                    "is outside the configured workspace")
         return self.score(*self.gripper_paths(references), self.joint_accelerations(references), rng,
                           snapshot_times)
 

@@ -64,6 +64,7 @@ class ArmExecutor(Node):
         self.joint_names = list(self.model.config(arm).joint_names)
         self.lock = threading.Lock()
         self.finished = threading.Event()
+        self.one_goal = threading.Lock()  # one rollout planned or executed at a time (see _execute)
         self.state: tuple[float, np.ndarray, np.ndarray] | None = None
         self.state_wall = 0.0
         self._index: np.ndarray | None = None
@@ -154,14 +155,33 @@ class ArmExecutor(Node):
         return result
 
     def _execute(self, goal_handle) -> ExecuteRollout.Result:
+        # _check_goal cannot see a goal that is still being planned, so two goals sent at once can both be
+        # accepted; the second would overwrite the first's plan and find no outcome. It is aborted instead.
+        if not self.one_goal.acquire(blocking=False):
+            r = goal_handle.request.rollout
+            result = ExecuteRollout.Result()
+            result.result.rollout_id, result.result.arm = r.rollout_id, self.arm
+            return self._fail(goal_handle, result, "another rollout is being planned or executed")
+        try:
+            return self._execute_one(goal_handle)
+        finally:
+            self.one_goal.release()
+
+    def _execute_one(self, goal_handle) -> ExecuteRollout.Result:
         r = goal_handle.request.rollout
         result = ExecuteRollout.Result()
         result.result.rollout_id, result.result.arm, result.result.dt = r.rollout_id, self.arm, r.dt
         result.result.start_time = r.start_time
         if not 2 <= len(r.positions) <= self.p["max_points"]:
             return self._fail(goal_handle, result, f"a rollout needs 2 to {self.p['max_points']} points, got {len(r.positions)}")
-        if self.state is None:
-            return self._fail(goal_handle, result, "no /joint_states received yet")
+        # Plan from a fresh joint state: after a simulator or robot-driver restart the last one is stale
+        # (and from another clock) until the new publisher is discovered; wait for it, up to state_timeout.
+        deadline = time.monotonic() + self.p["state_timeout"]
+        while self.state is None or time.monotonic() - self.state_wall > 0.2:
+            if time.monotonic() > deadline:
+                what = "no /joint_states received yet" if self.state is None else f"no /joint_states for {self.p['state_timeout']} s"
+                return self._fail(goal_handle, result, what)
+            time.sleep(0.01)
         quat = np.array([r.orientation.x, r.orientation.y, r.orientation.z, r.orientation.w])
         try:
             if r.use_orientation and not (np.all(np.isfinite(quat)) and abs(np.linalg.norm(quat) - 1.0) < 1e-3):

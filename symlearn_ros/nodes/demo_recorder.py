@@ -166,7 +166,7 @@ class DemoRecorder(Node):
             else:
                 self.store.delete(request.name)
             response.success, response.message = True, f"deleted {request.name}"
-        except ValueError as exc:
+        except (ValueError, OSError) as exc:  # a bad name, a symlink, a file system error: refused, the node goes on
             response.success, response.message = False, str(exc)
         return response
 

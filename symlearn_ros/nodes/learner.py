@@ -14,14 +14,24 @@ current run after its current rollout (resume it later with its run id);
 ``~/status`` reports any run's state.
 
 Rollout failure policy: a rollout whose execution or scoring fails (action
-rejected or aborted, node not answering within ``rollout_timeout``) is tried
-once more, with a doubled approach time if the approach was too fast; if the
-retry fails too, its reward is NaN and :class:`symlearn_ros.run.LearningRun`
-gives it the iteration's lowest reward.
+rejected or aborted; an executor whose result has not arrived
+``result_grace`` sim seconds after the rollout's last sample, i.e. one that
+died or hangs; a node not answering within ``rollout_timeout`` /
+``service_timeout`` wall seconds) is tried once more, with a doubled approach
+time if the approach was too fast; if the retry fails too, its reward is NaN
+and :class:`symlearn_ros.run.LearningRun` gives it the iteration's lowest
+reward. No rollout is sent while ``/clock`` is silent (the sim or the robot
+driver is down or restarting): the learner waits for it, up to
+``rollout_timeout``. An iteration none of whose rollouts was scored is not counted: it is
+proposed again (the same rollouts) after ``retry_pause`` seconds, so a run
+waits for a restarted node instead of losing updates. Killed and restarted,
+the learner resumes a run from its last checkpoint (``resume_run_id``); a run
+killed after its last update gets its final rollout and report on resume.
 """
 
 from __future__ import annotations
 
+import shutil
 import threading
 import time
 from pathlib import Path
@@ -53,6 +63,8 @@ PARAMS = [
     Param("approach_time_after_reset", 1.0, "approach time for tasks whose scene is reset before every rollout (the arms start at the demonstrated start)"),
     Param("rollout_timeout", 120.0, "wall seconds after which a rollout that has not finished counts as failed"),
     Param("service_timeout", 30.0, "wall seconds to wait for the reset and reward services"),
+    Param("result_grace", 5.0, "sim seconds after a rollout's last sample by which both arms' results must have arrived (a dead executor fails the rollout then, not after rollout_timeout)"),
+    Param("retry_pause", 2.0, "wall seconds to wait before proposing again an iteration none of whose rollouts could be scored"),
     Param("robot_dir", "", "folder with baxter_dual_arm.urdf/.yaml (its workspace box bounds the commanded positions)"),
 ]
 
@@ -88,6 +100,7 @@ class Learner(Node):
         self.current: LearningRun | None = None
         self.last_progress: dict[str, LearningProgress] = {}
         self.sim_time: float | None = None
+        self.clock_wall = -float("inf")  # when the last /clock arrived (wall): is the robot running?
         self.create_subscription(Clock, "/clock", self._on_clock, 10, callback_group=self.group)
         self.pub_progress = self.create_publisher(LearningProgress, "~/progress", LATCHED_QOS)
         self.pub_markers = self.create_publisher(MarkerArray, "~/markers", LATCHED_QOS)
@@ -104,6 +117,16 @@ class Learner(Node):
 
     def _on_clock(self, msg: Clock) -> None:
         self.sim_time = time_to_sec(msg.clock)
+        self.clock_wall = time.monotonic()
+
+    def _wait_for_robot(self) -> None:
+        """Block while /clock is silent (the sim or robot driver is down or restarting), at most ``rollout_timeout``:
+        a rollout sent then would only fail, and be lost for the update."""
+        deadline = time.monotonic() + self.p["rollout_timeout"]
+        while time.monotonic() - self.clock_wall > 1.0:
+            if time.monotonic() > deadline or self.stop_requested.is_set():
+                raise RolloutFailed("no /clock: is sim_bridge running?")
+            time.sleep(0.05)
 
     # ------------------------------------------------------------ services
     def _on_start(self, request: StartLearning.Request, response: StartLearning.Response) -> StartLearning.Response:
@@ -117,6 +140,10 @@ class Learner(Node):
                 response.accepted, response.message = False, str(exc)
                 self.get_logger().warning(f"start_learning refused: {exc}")
                 return response
+            except Exception as exc:  # noqa: BLE001 - whatever a request triggers, the node keeps serving
+                response.accepted, response.message = False, f"start_learning failed: {type(exc).__name__}: {exc}"
+                self.get_logger().error(response.message)
+                return response
             self.current = run
             self.stop_requested.clear()
             self.worker = threading.Thread(target=self._work, args=(run,), name="learning", daemon=True)
@@ -127,6 +154,9 @@ class Learner(Node):
             f"{cfg.strategy} on {cfg.task}: {cfg.n_updates} updates x {cfg.n_rollouts} rollouts, {run.state['n_params']} parameters, "
             f"surface {run.state['surface']['kind']}, resuming at iteration {run.next_index}"
         )
+        skipped = run.state.get("demo_problems") or []
+        if skipped and run.next_index == 0:
+            response.message += f"; {len(run.state['demos'])} demos used, {len(skipped)} skipped: " + "; ".join(skipped)
         self.get_logger().info(f"run {run.run_id}: {response.message}")
         return response
 
@@ -134,9 +164,9 @@ class Learner(Node):
         if request.resume_run_id:
             run_dir = confined_path(self.runs_dir, request.resume_run_id)
             run = LearningRun.resume(run_dir)
-            if run.finished:
+            if run.finished and (run_dir / "report.md").is_file():
                 raise ValueError(f"run {request.resume_run_id} is already complete")
-            return run
+            return run  # a finished run without its report (killed at the end) gets the final rollout and report
         config = RunConfig(
             request.strategy,
             request.task,
@@ -154,7 +184,11 @@ class Learner(Node):
             raise ValueError(f"run {run_id} exists already; wait a second or resume it")
         for problem in demos.problems:
             self.get_logger().warning(problem)
-        return LearningRun.create(run_dir, config, demos, run_id)
+        try:
+            return LearningRun.create(run_dir, config, demos, run_id)
+        except BaseException:
+            shutil.rmtree(run_dir, ignore_errors=True)  # a refused request leaves no half-made run behind
+            raise
 
     def _on_stop(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         if self.worker is None or not self.worker.is_alive():
@@ -240,6 +274,7 @@ class Learner(Node):
                 record = run.complete(proposal, rewards)
                 if record is None:
                     log.error(f"run {run.run_id}: no rollout of iteration {run.next_index} could be scored; retrying the iteration")
+                    self.stop_requested.wait(self.p["retry_pause"])  # e.g. the robot is down: do not spin
                     continue
                 if not run.finished:  # the final iteration is published once the report exists
                     self._publish(run)
@@ -296,25 +331,36 @@ class Learner(Node):
                 self.get_logger().warning(f"rollout {rollout_id} attempt {attempt} failed: {exc}")
                 if "too fast" in str(exc):
                     approach *= 2.0
+                if ("rejected" in str(exc) or "another rollout" in str(exc)) and attempt == 1:
+                    # An executor still busy with an earlier rollout (one sent before this learner was
+                    # restarted, or one whose result was lost): let it finish before trying again.
+                    try:
+                        self._wait_sim_time(run.spec.duration + approach + 1.0, self.p["rollout_timeout"])
+                    except RolloutFailed:
+                        pass
         return None
 
-    def _wait_sim_time(self, seconds: float) -> None:
-        """Block until the sim clock has advanced by ``seconds`` (at most ``service_timeout`` wall seconds)."""
+    def _wait_sim_time(self, seconds: float, timeout: float | None = None) -> None:
+        """Block until the sim clock has advanced by ``seconds`` (at most ``timeout`` wall seconds, default ``service_timeout``)."""
         if self.sim_time is None:
             raise RolloutFailed("no /clock: is sim_bridge running?")
+        timeout = self.p["service_timeout"] if timeout is None else timeout
         target = self.sim_time + seconds
-        deadline = time.monotonic() + self.p["service_timeout"]
+        deadline = time.monotonic() + timeout
         while self.sim_time < target:
             if time.monotonic() > deadline:
-                raise RolloutFailed(f"the sim clock did not advance by {seconds} s within {self.p['service_timeout']} s")
+                raise RolloutFailed(f"the sim clock did not advance by {seconds} s within {timeout} s")
             time.sleep(0.002)
 
-    def _wait(self, future, timeout: float, what: str):
+    def _wait(self, future, timeout: float, what: str, sim_deadline: float | None = None):
         deadline = time.monotonic() + timeout
         while not future.done():
             if time.monotonic() > deadline:
                 future.cancel()
                 raise RolloutFailed(f"{what}: no answer within {timeout:.0f} s")
+            if sim_deadline is not None and self.sim_time is not None and self.sim_time > sim_deadline:
+                future.cancel()
+                raise RolloutFailed(f"{what}: no result {self.p['result_grace']:.1f} s (sim time) after the rollout's end")
             time.sleep(0.002)
         if future.exception() is not None:
             raise RolloutFailed(f"{what}: {future.exception()}")
@@ -327,6 +373,7 @@ class Learner(Node):
 
     def _rollout(self, run: LearningRun, rollout_id: str, left: np.ndarray, right: np.ndarray, approach: float) -> float:
         spec = run.spec
+        self._wait_for_robot()
         if spec.scene:
             reset = self._call(self.reset_client, ResetSim.Request(task=spec.name, seed=run.config.seed), "/sim_bridge/reset")
             if not reset.success:
@@ -335,7 +382,8 @@ class Learner(Node):
         if self.sim_time is None:
             raise RolloutFailed("no /clock: is sim_bridge running?")
         dt, _ = run.rollout_times()
-        start = sec_to_time(self.sim_time + approach)
+        start_sec = self.sim_time + approach
+        start = sec_to_time(start_sec)
         goals = {}
         for arm, proposed in (("left", left), ("right", right)):
             # Exploration can push a sample out of the workspace (below the table top, say): the
@@ -358,22 +406,41 @@ class Learner(Node):
             if not client.wait_for_server(timeout_sec=self.p["service_timeout"]):
                 raise RolloutFailed(f"/{arm}/arm_executor is not available")
             goals[arm] = client.send_goal_async(goal)
-        handles = {arm: self._wait(f, self.p["service_timeout"], f"{arm} goal") for arm, f in goals.items()}
+        try:
+            handles = {arm: self._wait(f, self.p["service_timeout"], f"{arm} goal") for arm, f in goals.items()}
+        except RolloutFailed:
+            _cancel_accepted(goals.values())  # the arm whose executor did answer must not run on alone
+            raise
         for arm, handle in handles.items():
             if not handle.accepted:
-                for other in handles.values():
-                    if other.accepted:
-                        other.cancel_goal_async()
+                _cancel_accepted(goals.values())
                 raise RolloutFailed(f"{arm} executor rejected the rollout")
-        results = {arm: self._wait(h.get_result_async(), self.p["rollout_timeout"], f"{arm} execute") for arm, h in handles.items()}
+        # Results are due once the last sample has been tracked; an executor that died or hangs misses that
+        # (the sim keeps running for the other arm). The wall time-out covers a sim that stopped too.
+        due = start_sec + (len(left) - 1) * dt + self.p["result_grace"]
+        try:
+            results = {arm: self._wait(h.get_result_async(), self.p["rollout_timeout"], f"{arm} execute", due) for arm, h in handles.items()}
+        except RolloutFailed:
+            _cancel_accepted(goals.values())
+            raise
         for arm, res in results.items():
             if not res.result.result.success:
+                _cancel_accepted(goals.values())  # the other arm stops and holds instead of finishing alone
                 raise RolloutFailed(f"{arm} arm: {res.result.result.message}")
         request = EvaluateRollout.Request(task=spec.name, left=results["left"].result.result, right=results["right"].result.result)
         reward = self._call(self.reward_client, request, "/reward_evaluator/evaluate").reward
         if not reward.success:
             raise RolloutFailed(f"not scored: {reward.message}")
         return reward
+
+
+def _cancel_accepted(goal_futures) -> None:
+    """Cancel every goal of a failed rollout that an executor accepted (finished ones ignore it)."""
+    for future in goal_futures:
+        if future.done() and not future.cancelled() and future.exception() is None:
+            handle = future.result()
+            if handle is not None and handle.accepted:
+                handle.cancel_goal_async()
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -195,6 +195,9 @@ class RewardEvaluator(Node):
         except (ValueError, TimeoutError) as exc:
             r.success, r.message, r.reward = False, str(exc), float("nan")
             self.get_logger().warning(f"rollout {r.rollout_id!r} not scored: {exc}")
+        except Exception as exc:  # noqa: BLE001 - a scoring error fails this rollout, never the node
+            r.success, r.message, r.reward = False, f"scoring failed: {type(exc).__name__}: {exc}", float("nan")
+            self.get_logger().error(f"rollout {r.rollout_id!r} not scored: {r.message}")
         self.pub_reward.publish(r)
         return response
 

@@ -12,8 +12,10 @@ Modes (parameter ``mode``):
 * ``lockstep`` (default, deterministic): after publishing the joint state of
   step k the bridge waits until both arms' commands for that state arrived,
   then integrates. An arm whose command does not come within
-  ``command_timeout`` seconds (wall time) gets its last command held (logged);
-  an arm with no executor running is not waited for.
+  ``command_timeout`` seconds (wall time) gets its last command held (logged)
+  and is not waited for again until it sends (a dead or hung executor does not
+  stall the clock and the other arm); an arm with no executor running is not
+  waited for.
 * ``realtime``: steps on a wall-clock timer and uses the newest commands.
 
 In both modes a watchdog holds the arms (gravity compensation plus damping,
@@ -167,6 +169,7 @@ class SimBridge(Node):
             self.commands[index] = data
             self.command_time[index] = self.world.time
             got[index] = True
+            self._late[index] = False
         return got
 
     def _wait_lockstep(self) -> None:
@@ -175,14 +178,23 @@ class SimBridge(Node):
         got = [False, False]
         deadline = time.monotonic() + self.p["command_timeout"]
         while self.running:
-            pending = [w and not g for w, g in zip(waiting, got)]
+            # An arm that missed a deadline is not waited for again until it sends (its executor died or
+            # hangs but is still discovered): the other arm and the clock go on, the watchdog holds it.
+            pending = [w and not g and not x for w, g, x in zip(waiting, got, self._late)]
             if not any(pending):
+                if any(self._late):
+                    self._take_commands(0.0)  # a late arm's command clears its flag
                 return
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 late = [ARMS[i] for i, x in enumerate(pending) if x]
+                self._late = [a or b for a, b in zip(self._late, pending)]
                 self.holds += 1
-                self.get_logger().warning(f"no command from {', '.join(late)} within {self.p['command_timeout']} s: holding the last one", throttle_duration_sec=5.0)
+                self.get_logger().warning(
+                    f"no command from {', '.join(late)} within {self.p['command_timeout']} s: holding the last one, "
+                    "not waiting for it until it sends again",
+                    throttle_duration_sec=5.0,
+                )
                 return
             got = [a or b for a, b in zip(got, self._take_commands(min(remaining, 0.1)))]
 
@@ -198,6 +210,7 @@ class SimBridge(Node):
         period = self.world.control_dt
         next_tick = time.monotonic()
         self._waiting = [True, True]
+        self._late = [False, False]
         while self.running:
             self._publish_state()
             if lockstep:

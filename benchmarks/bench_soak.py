@@ -1,0 +1,511 @@
+"""Soak benchmark: the node system learning for 10+ minutes under random faults.
+
+Run: ``PYTHONPATH=. .venv/bin/python benchmarks/bench_soak.py [--minutes 10] [--seed 1]``
+
+What it does
+------------
+1. starts every node (private ROS_DOMAIN_ID, localhost discovery) and a
+   fault-injecting relay process (``--relay``, started by this script), with
+   two remappings on the command lines: the learner's
+   ``/reward_evaluator/evaluate`` goes to the relay, which forwards it and
+   *drops* a fraction of the replies (answers only after the learner's
+   ``service_timeout``) and *delays* another fraction; the left executor's
+   ``/left_effort_controller/commands`` go through the relay, which drops a
+   fraction of them (the lockstep sim then times out, holds and goes on);
+2. records demonstrations with the scripted teacher;
+3. learns run after run (SL and RSL on ``path_plane``) for ``--minutes``,
+   then lets the current run finish, while every ``--fault-every`` seconds
+   (randomly) it SIGKILLs a node by its pid and restarts it a few seconds
+   later (learner: then resumes the run by id), or freezes the reward
+   evaluator (SIGSTOP ... SIGCONT);
+4. samples the resident memory (``/proc/<pid>/status`` VmRSS) of every node
+   process every 10 s.
+
+Prints the faults as they happen, a status line per minute, and at the end:
+updates started / completed per run (every iteration index that appeared in
+a rollout id must be in the run's history exactly once), rollouts attempted /
+failed, faults injected and relay drops / delays, and per node process
+(incarnation) its RSS after warm-up and at its end. Exit code 0 when every
+run completed, no update was lost or repeated, and every incarnation that
+lived past warm-up stayed within 10 % of its post-warm-up RSS.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))
+
+from reliability_helpers import ROS_NAMES, node_gids, rss_kib  # noqa: E402 - after the path set-up
+
+READY = {
+    "sim_bridge": "simulating both arms",
+    "left_arm_executor": "arm executor ready",
+    "right_arm_executor": "arm executor ready",
+    "demo_recorder": "recording demonstrations into",
+    "reward_evaluator": "reward evaluator ready",
+    "learner": "learner ready",
+}
+RELAY_EVALUATE = "/soak/reward_evaluator/evaluate"
+RELAY_LEFT_CMD = "/soak/left_effort_controller/commands"
+
+
+# ======================================================================= relay
+def run_relay(args: argparse.Namespace) -> int:
+    """The fault-injecting relay (a separate process): evaluate replies and left effort commands."""
+    import rclpy
+    from rclpy.callback_groups import ReentrantCallbackGroup
+    from rclpy.executors import MultiThreadedExecutor
+    from rclpy.node import Node
+    from std_msgs.msg import Float64MultiArray
+    from symlearn_msgs.srv import EvaluateRollout
+
+    from symlearn_ros.nodes.common import CONTROL_QOS
+    from symlearn_ros.nodes.rt_loop import FastTake
+
+    rclpy.init()
+    rng = random.Random(args.seed + 7)
+    lock = threading.Lock()
+    counts = {"evaluate_forwarded": 0, "evaluate_dropped": 0, "evaluate_delayed": 0, "commands_forwarded": 0, "commands_dropped": 0}
+    node = Node("soak_relay")
+    group = ReentrantCallbackGroup()
+    upstream = node.create_client(EvaluateRollout, "/reward_evaluator/evaluate", callback_group=group)
+
+    def on_evaluate(request, response):
+        with lock:
+            u = rng.random()
+        if u < args.drop_reply:
+            with lock:
+                counts["evaluate_dropped"] += 1
+            time.sleep(args.service_timeout + 1.0)  # the learner has given up by now: the reply is lost
+            response.reward.success, response.reward.message, response.reward.reward = False, "dropped by the soak relay", float("nan")
+            return response
+        if u < args.drop_reply + args.delay_reply:
+            with lock:
+                counts["evaluate_delayed"] += 1
+            time.sleep(rng.uniform(0.2, 0.6 * args.service_timeout))
+        future = upstream.call_async(request) if upstream.wait_for_service(timeout_sec=args.service_timeout) else None
+        deadline = time.monotonic() + args.service_timeout
+        while future is not None and not future.done() and time.monotonic() < deadline:
+            time.sleep(0.005)
+        if future is None or not future.done() or future.result() is None:
+            response.reward.success, response.reward.message, response.reward.reward = False, "relay: evaluator did not answer", float("nan")
+            return response
+        with lock:
+            counts["evaluate_forwarded"] += 1
+        return future.result()
+
+    node.create_service(EvaluateRollout, RELAY_EVALUATE, on_evaluate, callback_group=group)
+    # Control path: lean take/publish of raw bytes on a hidden node (see symlearn_ros.nodes.rt_loop).
+    rt = Node("_soak_relay_rt", context=node.context)
+    sub = rt.create_subscription(Float64MultiArray, RELAY_LEFT_CMD, lambda _m: None, CONTROL_QOS, raw=True)
+    pub = rt.create_publisher(Float64MultiArray, "/left_effort_controller/commands", CONTROL_QOS)
+    fast = FastTake(rt, [sub])
+    running = [True]
+
+    def relay_commands():
+        drop_rng = random.Random(args.seed + 11)
+        while running[0]:
+            try:
+                taken = fast.take(0.1)
+            except Exception:  # noqa: BLE001 - shutdown
+                return
+            for _, raw in taken:
+                if drop_rng.random() < args.drop_command:
+                    counts["commands_dropped"] += 1
+                    continue
+                pub.publish(raw)
+                counts["commands_forwarded"] += 1
+
+    thread = threading.Thread(target=relay_commands, daemon=True)
+    thread.start()
+    executor = MultiThreadedExecutor(num_threads=6)
+    executor.add_node(node)
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    spinner = threading.Thread(target=lambda: _spin_quietly(executor), daemon=True)
+    spinner.start()
+    print("relay ready", flush=True)
+    while not stop.wait(2.0):
+        print("counts " + json.dumps(counts), flush=True)
+    running[0] = False
+    print("counts " + json.dumps(counts), flush=True)
+    executor.shutdown(timeout_sec=1.0)
+    rclpy.try_shutdown()
+    return 0
+
+
+def _spin_quietly(executor) -> None:
+    try:
+        executor.spin()
+    except Exception:  # noqa: BLE001 - shutdown
+        pass
+
+
+# ======================================================================= soak
+@dataclass
+class Incarnation:
+    """One process of one node: when it started and its RSS samples (elapsed s, KiB)."""
+
+    label: str
+    pid: int
+    started: float
+    samples: list[tuple[float, int]] = field(default_factory=list)
+    ended: float | None = None
+
+
+@dataclass
+class Soak:
+    args: argparse.Namespace
+    system: object
+    client: object
+    data: Path
+    t0: float = field(default_factory=time.monotonic)
+    rng: random.Random = field(default_factory=random.Random)
+    incarnations: list[Incarnation] = field(default_factory=list)
+    faults: list[tuple[float, str, str]] = field(default_factory=list)
+    pending: list[tuple[float, str, str]] = field(default_factory=list)  # (due, action, label)
+    runs: list[str] = field(default_factory=list)
+    current: str | None = None
+    resume_after: tuple[set[bytes], float] | None = None  # learner restarted: (old gids, since)
+    last_progress: tuple[str, int, float] = ("", -1, 0.0)
+    frozen: int | None = None
+
+    def elapsed(self) -> float:
+        return time.monotonic() - self.t0
+
+    def log(self, text: str) -> None:
+        print(f"[{self.elapsed():7.1f} s] {text}", flush=True)
+
+    # ------------------------------------------------------------ memory
+    def track(self) -> None:
+        now = self.elapsed()
+        alive = {(i.label, i.pid): i for i in self.incarnations if i.ended is None}
+        for label, node in self.system.nodes.items():
+            key = (label, node.pid)
+            if node.alive() and key not in alive:
+                inc = Incarnation(label, node.pid, now)
+                self.incarnations.append(inc)
+                alive[key] = inc
+        for (label, pid), inc in alive.items():
+            kib = rss_kib(pid)
+            if kib and self.system.nodes[label].pid == pid and self.system.nodes[label].alive():
+                inc.samples.append((now, kib))
+            else:
+                inc.ended = now
+
+    # ------------------------------------------------------------ faults
+    def inject(self) -> None:
+        a = self.args
+        choice = self.rng.random()
+        if choice < a.freeze_share and self.frozen is None:
+            pid = self.system.nodes["reward_evaluator"].pid
+            os.kill(pid, signal.SIGSTOP)
+            self.frozen = pid
+            hold = self.rng.uniform(3.0, 9.0)
+            self.pending.append((self.elapsed() + hold, "thaw", "reward_evaluator"))
+            self.faults.append((self.elapsed(), "freeze", "reward_evaluator"))
+            self.log(f"FAULT reward_evaluator frozen (SIGSTOP pid {pid}) for {hold:.1f} s")
+            return
+        labels = [label for label in a.kill if self.system.nodes[label].alive() and not any(p[2] == label for p in self.pending)]
+        if not labels:
+            return
+        label = self.rng.choice(labels)
+        pid = self.system.nodes[label].pid
+        if label == "reward_evaluator" and self.frozen is not None:
+            os.kill(self.frozen, signal.SIGCONT)
+            self.frozen = None
+            self.pending = [p for p in self.pending if p[1] != "thaw"]
+        old = node_gids(self.client, *ROS_NAMES[label])
+        self.system.kill(label, signal.SIGKILL)
+        delay = self.rng.uniform(0.5, 4.0)
+        self.pending.append((self.elapsed() + delay, "restart", label))
+        self.faults.append((self.elapsed(), "kill", label))
+        self.log(f"FAULT {label} killed (SIGKILL pid {pid}); restart in {delay:.1f} s")
+        if label == "learner":
+            self.resume_after = (old, self.elapsed())
+
+    def due_actions(self) -> None:
+        now = self.elapsed()
+        for item in sorted(p for p in self.pending if p[0] <= now):
+            self.pending.remove(item)
+            _, action, label = item
+            if action == "thaw" and self.frozen is not None:
+                os.kill(self.frozen, signal.SIGCONT)
+                self.frozen = None
+                self.log("reward_evaluator thawed (SIGCONT)")
+            elif action == "restart":
+                self.system.restart(label)
+                self.log(f"{label} restarted (pid {self.system.nodes[label].pid})")
+                if label == "sim_bridge":
+                    self.client._sim_time = None  # the new sim starts its clock at 0
+
+    # -------------------------------------------------------------- runs
+    def state(self, run_id: str) -> dict:
+        try:
+            return json.loads((self.data / "runs" / run_id / "state.json").read_text())
+        except (OSError, ValueError):
+            return {}
+
+    def start_run(self) -> None:
+        from symlearn_msgs.srv import StartLearning
+
+        strategy = "SL" if len(self.runs) % 2 == 0 else "RSL"
+        request = StartLearning.Request(
+            strategy=strategy, task="path_plane", surface="plane", n_updates=self.args.updates, n_rollouts=self.args.rollouts, seed=len(self.runs) + 1
+        )
+        response = self._call_learner(request)
+        if response is None:
+            return
+        if not response.accepted:
+            self.log(f"start refused: {response.message}")
+            time.sleep(1.0)
+            return
+        self.current = response.run_id
+        self.runs.append(response.run_id)
+        self.last_progress = (response.run_id, 0, self.elapsed())
+        self.log(f"run {response.run_id} started ({strategy}, {self.args.updates} updates x {self.args.rollouts} rollouts)")
+
+    def _call_learner(self, request):
+        from symlearn_msgs.srv import StartLearning
+
+        from symlearn_ros.ros_client import RosError
+
+        try:
+            return self.client.call(StartLearning, "/learner/start_learning", request, timeout=10.0)
+        except RosError as exc:
+            self.log(f"start_learning: {exc} (will try again)")
+            return None
+
+    def resume(self) -> None:
+        """After a learner restart: once it is discovered, resume the current run by its id."""
+        from symlearn_msgs.srv import StartLearning
+
+        old, since = self.resume_after
+        node = self.system.nodes["learner"]
+        if not node.alive() or READY["learner"] not in self.system.log_tail("learner", 5):
+            if not node.alive() or self.elapsed() - since < 120:
+                return
+        if not (node_gids(self.client, *ROS_NAMES["learner"]) - old):
+            return
+        time.sleep(0.5)
+        if self.current is None:
+            self.resume_after = None
+            return
+        response = self._call_learner(StartLearning.Request(resume_run_id=self.current))
+        if response is None:
+            return
+        self.resume_after = None
+        if response.accepted:
+            self.log(f"run {self.current} resumed: {response.message.split(', ')[-1]}")
+        elif "already complete" in response.message:
+            self.log(f"run {self.current} was complete")
+        elif "still running" in response.message:
+            self.log(f"run {self.current} is running")
+        else:
+            self.log(f"resume refused: {response.message}")
+
+    def check_run(self) -> None:
+        state = self.state(self.current)
+        status = state.get("status")
+        if state.get("next_index", -1) != self.last_progress[1]:
+            self.last_progress = (self.current, state.get("next_index", -1), self.elapsed())
+        if status == "completed" and (self.data / "runs" / self.current / "report.md").is_file():
+            self.log(f"run {self.current} completed: {len(state['history'])} iterations")
+            self.current = None
+        elif status in ("failed", "stopped"):
+            self.log(f"run {self.current} {status}: {state.get('message')}; resuming it")
+            from symlearn_msgs.srv import StartLearning
+
+            self._call_learner(StartLearning.Request(resume_run_id=self.current))
+
+    # -------------------------------------------------------------- main
+    def loop(self) -> None:
+        a = self.args
+        next_fault = self.elapsed() + a.warmup + self.rng.uniform(0.5, 1.5) * a.fault_every
+        next_track = 0.0
+        next_status = 60.0
+        while True:
+            now = self.elapsed()
+            if now >= next_track:
+                self.track()
+                next_track = now + 10.0
+            self.due_actions()
+            finishing = now >= a.minutes * 60
+            if not finishing and now >= next_fault:
+                self.inject()
+                next_fault = now + self.rng.uniform(0.5, 1.5) * a.fault_every
+            if self.resume_after is not None:
+                self.resume()
+            elif self.current is None:
+                if finishing and not self.pending:
+                    break
+                if not finishing and self.system.nodes["learner"].alive():
+                    self.start_run()
+            else:
+                self.check_run()
+            if self.current is not None and self.elapsed() - self.last_progress[2] > a.stall:
+                raise RuntimeError(f"run {self.current} made no progress for {a.stall:.0f} s")
+            if now >= next_status:
+                rss = ", ".join(f"{label} {rss_kib(n.pid) / 1024:.0f}" for label, n in self.system.nodes.items())
+                done = sum(len(self.state(r).get("history", [])) for r in self.runs)
+                self.log(f"status: {len(self.runs)} runs, {done} iterations done, {len(self.faults)} faults; RSS MiB: {rss}")
+                next_status = now + 60.0
+            time.sleep(0.5)
+        if self.frozen is not None:
+            os.kill(self.frozen, signal.SIGCONT)
+
+
+def iterations_started(log_dir: Path, run_id: str) -> set[int]:
+    """Iteration indices that appear in rollout ids of ``run_id`` in any node log (started iterations)."""
+    started = set()
+    for path in log_dir.glob("*.log"):
+        for line in path.read_text(errors="replace").splitlines():
+            at = line.find(f"{run_id}-i")
+            if at >= 0:
+                digits = line[at + len(run_id) + 2 : at + len(run_id) + 6]
+                if digits.isdigit():
+                    started.add(int(digits))
+    return started
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--minutes", type=float, default=10.0, help="learning time under faults (the last run then finishes)")
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--updates", type=int, default=4, help="updates per run")
+    parser.add_argument("--rollouts", type=int, default=3, help="rollouts per update")
+    parser.add_argument("--fault-every", type=float, default=35.0, help="mean seconds between faults")
+    parser.add_argument("--warmup", type=float, default=90.0, help="seconds of each process's life before its RSS baseline")
+    parser.add_argument("--freeze-share", type=float, default=0.15, help="share of faults that freeze the evaluator instead of killing a node")
+    parser.add_argument("--kill", nargs="+", default=["left_arm_executor", "right_arm_executor", "reward_evaluator", "learner", "demo_recorder", "sim_bridge"])
+    parser.add_argument("--drop-reply", type=float, default=0.08, help="share of evaluate replies the relay drops")
+    parser.add_argument("--delay-reply", type=float, default=0.25, help="share of evaluate replies the relay delays")
+    parser.add_argument("--drop-command", type=float, default=1e-4, help="share of left effort commands the relay drops")
+    parser.add_argument("--service-timeout", type=float, default=5.0)
+    parser.add_argument("--stall", type=float, default=300.0, help="fail if a run makes no progress for this long [s]")
+    parser.add_argument("--data", type=Path, default=None, help="data directory (default: a temporary one)")
+    parser.add_argument("--relay", action="store_true", help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.relay:
+        return run_relay(args)
+
+    from symlearn_ros.client import record_demos, system_params
+    from symlearn_ros.launcher import NodeSystem, pick_domain_id, ros_environment
+
+    tmp = Path(tempfile.mkdtemp(prefix="symlearn_soak_")) if args.data is None else args.data
+    data, logs = tmp / "data", tmp / "logs"
+    domain = pick_domain_id(random.Random(args.seed * 31 + os.getpid()))
+    os.environ["ROS_DOMAIN_ID"], os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = str(domain), "LOCALHOST"
+    params = system_params(data)
+    params["learner"] = {"rollout_timeout": 60.0, "service_timeout": args.service_timeout, "result_grace": 2.0, "retry_pause": 1.0}
+    params["left_arm_executor"] = params["right_arm_executor"] = {"state_timeout": 2.0}
+    params["sim_bridge"] = {**params.get("sim_bridge", {}), "command_timeout": 0.3}
+    system = NodeSystem(domain, logs, params)
+    system.nodes["learner"].command += ["-r", f"/reward_evaluator/evaluate:={RELAY_EVALUATE}"]
+    system.nodes["left_arm_executor"].command += ["-r", f"/left_effort_controller/commands:={RELAY_LEFT_CMD}"]
+    relay_cmd = [sys.executable, str(Path(__file__).resolve()), "--relay", "--seed", str(args.seed), "--service-timeout", str(args.service_timeout)]
+    relay_cmd += ["--drop-reply", str(args.drop_reply), "--delay-reply", str(args.delay_reply), "--drop-command", str(args.drop_command)]
+    print(f"soak: ROS_DOMAIN_ID={domain} (localhost only), data and logs in {tmp}", flush=True)
+    relay = subprocess.Popen(relay_cmd, env=ros_environment(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    relay_lines: list[str] = []
+    threading.Thread(target=lambda: [relay_lines.append(line) for line in relay.stdout], daemon=True).start()
+    system.start()
+    from symlearn_ros.ros_client import RosClient
+
+    client = RosClient("soak_client")
+    soak = None
+    try:
+        deadline = time.monotonic() + 90
+        names = ("/learner/start_learning", "/demo_recorder/start", "/sim_bridge/reset", RELAY_EVALUATE)
+        while not all(n in dict(client.node.get_service_names_and_types()) for n in names):
+            if time.monotonic() > deadline or system.dead():
+                raise RuntimeError("the node system did not come up:\n" + "\n".join(system.log_tail(label) for label in system.nodes))
+            time.sleep(0.2)
+        client.sim_time(60)
+        print("recording 4 teacher demonstrations ...", flush=True)
+        record_demos(client, "path_plane", 4, seed=args.seed, log=lambda m: print(m, flush=True))
+        soak = Soak(args, system, client, data, rng=random.Random(args.seed))
+        print(f"learning for {args.minutes:.0f} min with a fault every ~{args.fault_every:.0f} s after {args.warmup:.0f} s", flush=True)
+        soak.loop()
+        soak.track()
+    finally:
+        client.close()
+        codes = system.stop()
+        os.killpg(relay.pid, signal.SIGINT)
+        try:
+            relay.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            os.killpg(relay.pid, signal.SIGKILL)
+    return report(soak, logs, data, relay_lines, codes) if soak is not None else 1
+
+
+def report(soak: Soak, logs: Path, data: Path, relay_lines: list[str], codes) -> int:
+    ok = True
+    print("\n=== soak results ===")
+    print(f"duration {soak.elapsed() / 60:.1f} min, {len(soak.runs)} runs")
+    total_started = total_done = attempts = failed = 0
+    for run_id in soak.runs:
+        state = json.loads((data / "runs" / run_id / "state.json").read_text())
+        history = [h["update_index"] for h in state["history"]]
+        started = iterations_started(logs, run_id)
+        n_failed = sum(len(h["failed"]) for h in state["history"])
+        complete = state["status"] == "completed" and (data / "runs" / run_id / "report.md").is_file()
+        good = complete and history == list(range(len(history))) and started <= set(history)
+        ok &= good
+        total_started += len(started)
+        total_done += len(history)
+        failed += n_failed
+        print(
+            f"  {run_id}: {state['status']}, iterations started {len(started)}, completed {len(history)} "
+            f"(each once: {history == list(range(len(history)))}), failed rollouts {n_failed} {'OK' if good else 'PROBLEM'}"
+        )
+    attempts = (logs / "left_arm_executor.log").read_text(errors="replace").count("done: RMS")  # one per executed rollout
+    retries = (logs / "learner.log").read_text(errors="replace").count("attempt 1 failed")
+    print(f"updates (iterations) started {total_started}, completed {total_done}; rollouts executed {attempts}, retried {retries}, failed after retry {failed}")
+    kinds: dict[str, int] = {}
+    for _, kind, label in soak.faults:
+        kinds[f"{kind} {label}"] = kinds.get(f"{kind} {label}", 0) + 1
+    print(f"faults injected {len(soak.faults)}: " + ", ".join(f"{k} x{v}" for k, v in sorted(kinds.items())))
+    counts = [json.loads(line.split(" ", 1)[1]) for line in relay_lines if line.startswith("counts ")]
+    if counts:
+        print("relay: " + ", ".join(f"{k} {v}" for k, v in counts[-1].items()))
+    print(f"exit codes at stop: {codes}")
+    print("\nresident memory per node process (MiB): start of life, after warm-up, end, change after warm-up")
+    warm = soak.args.warmup
+    for inc in soak.incarnations:
+        if not inc.samples:
+            continue
+        life = inc.samples[-1][0] - inc.started
+        base = [kib for t, kib in inc.samples if t >= inc.started + warm]
+        if life < warm + 60 or len(base) < 3:
+            print(f"  {inc.label:20s} pid {inc.pid:7d} lived {life:5.0f} s (shorter than warm-up + 60 s; not judged)")
+            continue
+        b, end, peak = base[0], base[-1], max(base)
+        change = (max(end, peak) - b) / b
+        flat = change <= 0.10
+        ok &= flat
+        print(
+            f"  {inc.label:20s} pid {inc.pid:7d} lived {life:5.0f} s: {inc.samples[0][1] / 1024:6.1f} -> {b / 1024:6.1f} -> {end / 1024:6.1f} "
+            f"(peak {peak / 1024:6.1f}), {100 * change:+5.1f} % {'flat' if flat else 'GROWS'}"
+        )
+    print(f"\nsoak {'PASSED' if ok else 'FAILED'}: every run completed, each update exactly once, RSS flat within 10 % after warm-up")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

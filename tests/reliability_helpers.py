@@ -1,0 +1,101 @@
+"""Helpers shared by the reliability tests and the soak benchmark.
+
+* :func:`write_teacher_demos` puts the scripted teacher's demonstrations of a
+  path task straight into a data directory (the same arrays the recorder would
+  save from the teacher's motion, without simulating it), so that fault and
+  bad-input tests can start learning within seconds;
+* :func:`rss_kib` reads a process's resident memory from ``/proc``;
+* :func:`wait_for` polls a condition with a deadline;
+* :func:`node_gids` / :func:`wait_discovered` tell when a client has discovered
+  a restarted node (its dead predecessor stays in the ROS graph until its DDS
+  lease expires, so "the service exists" does not mean the new one answers).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from symlearn_ros.demos import DemoRecording, DemoStore
+from symlearn_ros.robot.model import ARMS, DualArmModel
+from symlearn_ros.tasks import task_spec
+
+#: ROS name and namespace of each node process of the launcher (for discovery checks after a restart).
+ROS_NAMES = {
+    "sim_bridge": ("sim_bridge", "/"),
+    "left_arm_executor": ("arm_executor", "/left"),
+    "right_arm_executor": ("arm_executor", "/right"),
+    "demo_recorder": ("demo_recorder", "/"),
+    "reward_evaluator": ("reward_evaluator", "/"),
+    "learner": ("learner", "/"),
+}
+
+
+def write_teacher_demos(data_dir: Path, task: str = "path_plane", count: int = 4, seed: int = 0) -> list[str]:
+    """Save ``count`` teacher demonstrations of ``task`` under ``data_dir/demos``; returns their names."""
+    from sim_bridge.teacher import Teacher
+
+    model = DualArmModel()
+    teacher = Teacher(model)
+    store = DemoStore(data_dir)
+    spec = task_spec(task)
+    names = []
+    for i in range(count):
+        plan = teacher.plan(task, seed, i, count)
+        name = store.next_name(task)
+        bag = store.begin(name)
+        bag.close()
+        rec = DemoRecording(name, task, list(model.joint_names))
+        times = np.linspace(0.0, spec.duration, plan.q_left.shape[0])
+        for t, ql, qr in zip(times, plan.q_left, plan.q_right):
+            rec.add(t, np.concatenate([ql, qr]))
+        quats = {}
+        for arm in ARMS:
+            _, rot = model.fk(arm, model.config(arm).home)
+            quats[arm] = np.repeat(Rotation.from_matrix(rot).as_quat()[None], times.size, axis=0)
+        store.finish(rec, plan.ee_left, plan.ee_right, quats["left"], quats["right"])
+        names.append(name)
+    return names
+
+
+def rss_kib(pid: int) -> int:
+    """Resident set size of process ``pid`` [KiB] (0 if it is gone)."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1])
+    except OSError:
+        pass
+    return 0
+
+
+def wait_for(condition: Callable[[], object], timeout: float, what: str, interval: float = 0.1):
+    """Poll ``condition`` until it returns something truthy; raise AssertionError after ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while True:
+        value = condition()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}")
+        time.sleep(interval)
+
+
+def node_gids(client, name: str, namespace: str = "/") -> set[bytes]:
+    """Endpoint ids of the /rosout publishers of every incarnation of node ``namespace/name`` the client knows."""
+    return {
+        bytes(info.endpoint_gid)
+        for info in client.node.get_publishers_info_by_topic("/rosout")
+        if info.node_name == name and info.node_namespace == namespace
+    }
+
+
+def wait_discovered(client, name: str, namespace: str, old: set[bytes], timeout: float = 60.0) -> None:
+    """Wait until the client sees an incarnation of the node that is not one of ``old``, then a little longer
+    (its services and actions are announced in the same exchange)."""
+    wait_for(lambda: node_gids(client, name, namespace) - old, timeout, f"{namespace.rstrip('/')}/{name} to be discovered")
+    time.sleep(0.5)
