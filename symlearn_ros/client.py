@@ -173,15 +173,27 @@ def format_progress(msg) -> str:
     )
 
 
-def run_learning(client, request, timeout: float, log=print):
+def format_rollout_reward(msg, run_id: str) -> str:
+    """One line per scored rollout of a RolloutReward message (its id without the run id prefix)."""
+    name = msg.rollout_id[len(run_id) + 1:] if msg.rollout_id.startswith(run_id + "-") else msg.rollout_id
+    if not msg.success:
+        return f"  rollout {name}: not scored ({msg.message})"
+    terms = ", ".join(f"{n} {v:.3g}" for n, v in zip(msg.term_names, msg.term_values))
+    return f"  rollout {name}: reward {msg.reward:.4g}" + (f" ({terms})" if terms else "")
+
+
+def run_learning(client, request, timeout: float, log=print, rollouts: bool = True):
     """Start a run, print its progress until it ends; returns the final LearningProgress.
+
+    One line per update (``/learner/progress``) and, with ``rollouts``, one per
+    scored rollout (``/reward_evaluator/rewards``).
 
     Raises
     ------
     RosError
         If the learner refuses the request or the run does not end within ``timeout``.
     """
-    from symlearn_msgs.msg import LearningProgress
+    from symlearn_msgs.msg import LearningProgress, RolloutReward
     from symlearn_msgs.srv import StartLearning
 
     from symlearn_ros.nodes.common import LATCHED_QOS
@@ -200,14 +212,25 @@ def run_learning(client, request, timeout: float, log=print):
             box["final"] = msg
             done.set()
 
-    client.subscribe(LearningProgress, "/learner/progress", on_progress, LATCHED_QOS)
-    response = client.call(StartLearning, "/learner/start_learning", request, 60.0)
-    if not response.accepted:
-        raise RosError(f"learner refused: {response.message}")
-    box["run_id"] = response.run_id
-    log(f"run {response.run_id} started: {response.message}")
-    if not done.wait(timeout):
-        raise RosError(f"run {response.run_id} did not finish within {timeout:.0f} s")
+    def on_reward(msg: RolloutReward) -> None:
+        run_id = box.get("run_id")
+        if run_id is not None and msg.rollout_id.startswith(f"{run_id}-"):
+            log(format_rollout_reward(msg, run_id))
+
+    subs = [client.subscribe(LearningProgress, "/learner/progress", on_progress, LATCHED_QOS)]
+    if rollouts:
+        subs.append(client.subscribe(RolloutReward, "/reward_evaluator/rewards", on_reward, 10))
+    try:
+        response = client.call(StartLearning, "/learner/start_learning", request, 60.0)
+        if not response.accepted:
+            raise RosError(f"learner refused: {response.message}")
+        box["run_id"] = response.run_id
+        log(f"run {response.run_id} started: {response.message}")
+        if not done.wait(timeout):
+            raise RosError(f"run {response.run_id} did not finish within {timeout:.0f} s")
+    finally:
+        for sub in subs:
+            client.node.destroy_subscription(sub)
     return box["final"], response
 
 

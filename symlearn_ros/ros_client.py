@@ -22,7 +22,7 @@ from rcl_interfaces.srv import SetParameters
 from rosgraph_msgs.msg import Clock
 
 from symlearn_ros.nodes.action_client import ThreadSafeActionClient
-from symlearn_ros.nodes.common import time_to_sec
+from symlearn_ros.nodes.common import time_to_sec, wait_future
 
 
 class RosError(RuntimeError):
@@ -76,15 +76,7 @@ class RosClient:
         return self._sim_time
 
     def _wait(self, future, timeout: float, what: str):
-        deadline = time.monotonic() + timeout
-        while not future.done():
-            if time.monotonic() > deadline:
-                future.cancel()
-                raise RosError(f"{what}: no answer within {timeout:.0f} s")
-            time.sleep(0.005)
-        if future.exception() is not None:
-            raise RosError(f"{what}: {future.exception()}")
-        return future.result()
+        return wait_future(future, timeout, what, RosError, 0.005)
 
     def call(self, srv_type, name: str, request, timeout: float = 30.0):
         """Call a service and return its response.

@@ -32,20 +32,16 @@ paper's) and PNG plots (``rewards_<scenario>.png`` in the style of Fig. 8,
 from __future__ import annotations
 
 import argparse
-import json
 import multiprocessing as mp
-import os
 import queue
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
-from scipy import stats
 
+from symlearn_ros.experiments import study
 from symlearn_ros.experiments.path_tasks import (
     EXPLORATION,
     REWARDS,
@@ -55,12 +51,10 @@ from symlearn_ros.experiments.path_tasks import (
     perturb_surface,
     project_onto,
 )
-from symlearn_ros.estimation import estimate_surface
+from symlearn_ros.experiments.study import COLORS, Setup, load_paper_tables, seeded_rng
 from symlearn_ros.learning import DEFAULT_EPSILON, DEFAULT_REUSE, make_strategy
-from symlearn_ros.promp import ProMP
-from symlearn_ros.reps import DEFAULT_COV_SHARE, check_cov_share, check_epsilon
-from symlearn_ros.surfaces import Surface
-from symlearn_ros.validation import positive_float, positive_int
+from symlearn_ros.reps import DEFAULT_COV_SHARE
+from symlearn_ros.validation import positive_int
 
 #: Scenario key → (task name, surface known).
 SCENARIOS: dict[str, tuple[str, bool]] = {
@@ -108,18 +102,7 @@ class Config:
         unknown = [s for s in self.scenarios if s not in SCENARIOS]
         if unknown or not self.scenarios:
             raise ValueError(f"scenarios must be a non-empty subset of {list(SCENARIOS)}, got {list(self.scenarios)}")
-        positive_int(self.seeds, "seeds", minimum=2)
-        positive_int(self.updates, "updates")
-        positive_int(self.rollouts, "rollouts")
-        check_epsilon(self.epsilon)
-        positive_int(self.reuse, "reuse", minimum=0)
-        check_cov_share(self.cov_share)
-        positive_int(self.n_basis, "n_basis", minimum=2)
-        positive_float(self.width, "width")
-        positive_int(self.n_steps, "n_steps", minimum=2)
-        positive_int(self.demos, "demos", minimum=2)
-        positive_float(self.exploration, "exploration")
-        positive_int(self.seed, "seed", minimum=0)
+        study.check_settings(self)
 
     @property
     def at(self) -> list[int]:
@@ -131,38 +114,25 @@ class Config:
         return [(key, method) for key in self.scenarios for method in METHODS[SCENARIOS[key][1]]]
 
 
-def _rng(config: Config, *keys: int) -> np.random.Generator:
-    return np.random.default_rng(np.random.SeedSequence([config.seed, *keys]))
-
-
 @dataclass(frozen=True)
-class Scenario:
+class Scenario(Setup):
     """A scenario set up for learning.
+
+    Its :class:`~symlearn_ros.experiments.study.Setup` attributes (the
+    demonstrations, the ProMPs fitted to them and the estimate ``rho_0``)
+    come from the task's design surface; in addition:
 
     Attributes
     ----------
     key : str
     task : PathTask
         The task with its design surface (demonstrations come from it).
-    left_demos, right_demos : numpy.ndarray, shape (K, N_t, 3)
-    promp_left, promp_right : ProMP
-        Fitted to the demonstrations (with the exploration variance).
-    surface : Surface
-        Estimate ``rho_0``.
-    surface_cov : numpy.ndarray, shape (P, P)
-        Covariance of the estimate's parameters.
     tasks : list of PathTask
         The task of every seed, with its true surface.
     """
 
     key: str
     task: PathTask
-    left_demos: np.ndarray
-    right_demos: np.ndarray
-    promp_left: ProMP
-    promp_right: ProMP
-    surface: Surface
-    surface_cov: np.ndarray
     tasks: list[PathTask]
 
 
@@ -171,18 +141,16 @@ def build_scenario(config: Config, key: str) -> Scenario:
     name, known = SCENARIOS[key]
     task_index = list(dict.fromkeys(t for t, _ in SCENARIOS.values())).index(name)
     task = make_path_task(name, n_steps=config.n_steps)
-    left, right = task.demos(config.demos, _rng(config, DEMO_STREAM, task_index))
-    fit = {"n_basis": config.n_basis, "width": config.width, "min_variance": config.exploration}
-    promp_left, promp_right = ProMP(**fit).fit(left), ProMP(**fit).fit(right)
-    surface, surface_cov = estimate_surface(task.surface_kind, left, right)
+    left, right = task.demos(config.demos, seeded_rng(config.seed, DEMO_STREAM, task_index))
+    setup = study.fit_setup(left, right, task.surface_kind, n_basis=config.n_basis, width=config.width, exploration=config.exploration)
     if known:
-        tasks = [task.with_surface(surface)] * config.seeds
+        tasks = [task.with_surface(setup.surface)] * config.seeds
     else:
         tasks = [
-            task.with_surface(perturb_surface(surface, task.anchor, _rng(config, PERTURB_STREAM, task_index, i)))
+            task.with_surface(perturb_surface(setup.surface, task.anchor, seeded_rng(config.seed, PERTURB_STREAM, task_index, i)))
             for i in range(config.seeds)
         ]
-    return Scenario(key, task, left, right, promp_left, promp_right, surface, surface_cov, tasks)
+    return Scenario(**vars(setup), key=key, task=task, tasks=tasks)
 
 
 @dataclass(frozen=True)
@@ -240,7 +208,7 @@ def run_job(config: Config, key: str, method: str) -> JobResult:
         n_steps=config.n_steps,
         n_runs=config.seeds,
     )
-    rngs = [_rng(config, LEARN_STREAM, scenario_index, method_index, i) for i in range(config.seeds)]
+    rngs = [seeded_rng(config.seed, LEARN_STREAM, scenario_index, method_index, i) for i in range(config.seeds)]
     reward = REWARDS[scenario.task.objective]
     n_targets = len(scenario.task.targets)
     targets = [np.stack([t.targets[j] for t in scenario.tasks]) for j in range(n_targets)]  # (B, N_t, 3) each
@@ -277,7 +245,7 @@ def run_study(config: Config, workers: int = 2, progress: bool = True) -> list[J
     """
     n_workers = positive_int(workers, "workers")
     jobs = config.jobs()
-    bar = _progress_bar(len(jobs) * config.updates, progress)
+    bar = study.progress_bar(len(jobs) * config.updates, "table1", "upd", progress)
     if n_workers == 1:
         _init_worker(None)
         results = []
@@ -286,57 +254,30 @@ def run_study(config: Config, workers: int = 2, progress: bool = True) -> list[J
             bar.update(config.updates)
         bar.close()
         return results
-    ctx = mp.get_context("spawn")
-    messages: "mp.Queue[int]" = ctx.Queue()
+    messages: "mp.Queue[int]" = mp.get_context("spawn").Queue()
     # One BLAS thread per worker: the workers already use the cores.
-    saved = {k: os.environ.get(k) for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
-    os.environ.update({k: "1" for k in saved})
-    try:
-        with ProcessPoolExecutor(min(n_workers, len(jobs)), mp_context=ctx, initializer=_init_worker, initargs=(messages,)) as pool:
-            futures = [pool.submit(run_job, config, key, method) for key, method in jobs]
-            while not all(f.done() for f in futures):
-                try:
-                    bar.update(messages.get(timeout=0.1))
-                except queue.Empty:
-                    pass
-            results = [f.result() for f in futures]
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
+    with study.one_blas_thread(), study.process_pool(min(n_workers, len(jobs)), _init_worker, (messages,)) as pool:
+        futures = [pool.submit(run_job, config, key, method) for key, method in jobs]
+        while not all(f.done() for f in futures):
+            try:
+                bar.update(messages.get(timeout=0.1))
+            except queue.Empty:
+                pass
+        results = [f.result() for f in futures]
     bar.n = bar.total
     bar.close()
     return results
 
 
-def _progress_bar(total: int, enabled: bool):  # noqa: ANN202 - tqdm type
-    from tqdm import tqdm
-
-    return tqdm(total=total, desc="table1", unit="upd", disable=not enabled, file=sys.stderr)
-
-
 # ------------------------------------------------------------------ results
-def load_paper_tables() -> dict:
-    """Tables I and II of the paper as printed (``symlearn_ros/data/paper_tables.json``)."""
-    text = resources.files("symlearn_ros").joinpath("data/paper_tables.json").read_text(encoding="utf-8")
-    return json.loads(text)
-
-
 def _summary(result: JobResult, at: list[int]) -> dict:
-    policy, rollout = result.policy, result.rollout
-    std = lambda a: np.std(a, axis=-1, ddof=1)  # noqa: E731 - sample std over seeds
+    rollout = result.rollout
     # Rollouts drawn after k updates (row k); after the last update none are drawn: use the last batch.
     rows = [min(a, rollout.shape[0] - 1) for a in at]
     return {
-        "at": at,
-        "mean": policy[at].mean(axis=1).tolist(),
-        "std": std(policy[at]).tolist(),
-        "curve_mean": policy.mean(axis=1).tolist(),
-        "curve_std": std(policy).tolist(),
+        **study.curve_summary(result.policy, at),
         "rollout_mean": rollout[rows].mean(axis=1).tolist(),
-        "rollout_std": std(rollout[rows]).tolist(),
+        "rollout_std": study.sample_std(rollout[rows]).tolist(),
         "n_params": result.n_params,
         "seconds": result.seconds,
     }
@@ -375,7 +316,7 @@ def evaluate_claims(results: dict[str, dict[str, JobResult]], updates: int) -> d
         welch = {}
         for k in (10, 50, 100):
             if k <= updates:
-                welch[str(k)] = float(stats.ttest_ind(a[k], b[k], equal_var=False, alternative="greater").pvalue)
+                welch[str(k)] = study.welch_p(a[k], b[k])
         overtake = _first_sustained_lead(mb, ma, hold)
         out[key] = {
             "symmetric": sym,
@@ -384,7 +325,7 @@ def evaluate_claims(results: dict[str, dict[str, JobResult]], updates: int) -> d
             "welch_p": welch,
             "dl_overtakes_at": overtake,
             "final_difference": float(ma[-1] - mb[-1]),
-            "final_p": float(stats.ttest_ind(a[-1], b[-1], equal_var=False).pvalue),
+            "final_p": study.welch_p(a[-1], b[-1], "two-sided"),
         }
     return out
 
@@ -399,13 +340,7 @@ def build_json(config: Config, results: list[JobResult], claims: dict[str, dict]
     settings = asdict(config)
     settings["scenarios"] = list(config.scenarios)
     return {
-        "protocol": {
-            "n_basis": config.n_basis,
-            "width": config.width,
-            "updates": config.updates,
-            "rollouts": config.rollouts,
-            "seeds": config.seeds,
-        },
+        "protocol": study.protocol(config),
         "settings": settings,
         "scenarios": scenarios,
         "paper": {k: v for k, v in paper.items() if k in scenarios},
@@ -413,17 +348,11 @@ def build_json(config: Config, results: list[JobResult], claims: dict[str, dict]
     }
 
 
-def _fmt(mean: float, std: float) -> str:
-    scale = max(abs(mean), 1e-12)
-    digits = 1 if scale >= 10 else 2 if scale >= 1 else 3 if scale >= 0.1 else 4
-    return f"{mean:.{digits}f} ± {std:.{digits}f}"
-
-
 def build_markdown(doc: dict, total_seconds: float) -> str:
     """``table1.md``: our table next to the paper's and the claims."""
     proto = doc["protocol"]
     at = next(iter(next(iter(doc["scenarios"].values())).values()))["at"]
-    header = ["scenario", "method", "source"] + ["START" if a == 0 else f"{a} updates" for a in at]
+    header = ["scenario", "method", "source"] + [study.iteration_label(a) for a in at]
     lines = [
         "# Table I: reward while learning to follow a path with the end-effectors' midpoint",
         "",
@@ -432,16 +361,11 @@ def build_markdown(doc: dict, total_seconds: float) -> str:
         f"REPS epsilon = {doc['settings']['epsilon']}, reuse = {doc['settings']['reuse']}. "
         "`paper` rows: Table I as printed (the valve rows are ours only).",
         "",
-        "| " + " | ".join(header) + " |",
-        "|" + "---|" * len(header),
+        *study.markdown_head(header),
     ]
     for key, methods in doc["scenarios"].items():
         for method, res in methods.items():
-            lines.append("| " + " | ".join([key, method, "ours"] + [_fmt(m, s) for m, s in zip(res["mean"], res["std"])]) + " |")
-            paper = doc["paper"].get(key, {}).get(method)
-            if paper is not None:
-                cells = [_fmt(m, s) for a, m, s in zip(paper["at"], paper["mean"], paper["std"]) if a in at]
-                lines.append("| " + " | ".join([key, method, "paper"] + cells) + " |")
+            lines += study.comparison_rows([key, method], res, doc["paper"].get(key, {}).get(method), at)
     lines += ["", "## The paper's qualitative claims on our study", ""]
     lines += [
         "| scenario | sym | sym ahead of DL in updates 1-150 | p(sym > DL) at 10 / 50 / 100 | DL overtakes from update | final sym − DL (p) |",
@@ -460,44 +384,25 @@ def build_markdown(doc: dict, total_seconds: float) -> str:
         "*p*: one-sided Welch t-test of \"sym better than DL\" over the seeds; *DL overtakes from*: first update "
         "from which DL's mean stays above sym's for 10 % of the run (\"never\": it does not); *final*: difference "
         "of the means after the last update and its two-sided Welch p-value.",
-        "",
+    ]
+    lines += study.markdown_footer(
         "Plots: `rewards_<scenario>.png` (Fig. 8 style: −R on a log scale, mean and 95 % CI of the mean over the "
         "seeds, lower edge clipped at 1 % of the mean; dots: the paper's Table I, ± std), "
         "`trajectories_<scenario>.png` (Fig. 7 style: both arms of seed 0 at START and after learning, the "
         "midpoint, the reference and the true surface), `rewards_all.png`.",
-        "",
-        f"Total wall time: {total_seconds:.1f} s.",
-        "",
-    ]
+        total_seconds,
+    )
     return "\n".join(lines)
 
 
 # -------------------------------------------------------------------- plots
-def _ci95(values: np.ndarray) -> np.ndarray:
-    n = values.shape[1]
-    return stats.t.ppf(0.975, n - 1) * values.std(axis=1, ddof=1) / np.sqrt(n)
-
-
-COLORS = {"DL": "tab:blue", "SL": "tab:red", "RSL": "tab:green"}
-
-
 def _plot_rewards(ax, key: str, methods: dict[str, JobResult], paper: dict) -> None:  # noqa: ANN001
     for method, r in methods.items():
-        cost = -r.policy  # > 0: log scale
-        mean, ci = cost.mean(axis=1), _ci95(cost)
-        x = np.arange(cost.shape[0])
-        ax.plot(x, mean, color=COLORS[method], label=f"{method} ({r.n_params} params)")
-        # 95 % CI of the mean over seeds; on the log axis its lower edge is clipped at 1 % of the mean.
-        ax.fill_between(x, np.maximum(mean - ci, 0.01 * mean), mean + ci, color=COLORS[method], alpha=0.25, lw=0)
+        study.plot_cost_band(ax, r.policy, COLORS[method], f"{method} ({r.n_params} params)")
         if method in paper:
-            p = paper[method]
-            ax.errorbar(p["at"], -np.asarray(p["mean"]), yerr=p["std"], fmt="o", ms=3, color=COLORS[method], alpha=0.6, label=f"{method} paper")
-    ax.set_yscale("log")
+            study.plot_paper_points(ax, paper[method], COLORS[method], f"{method} paper", fmt="o")
     ax.set_title(key)
-    ax.set_xlabel("updates")
-    ax.set_ylabel("−R (log scale)")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7)
+    study.finish_cost_axes(ax, "updates")
 
 
 def _surface_patch(task: PathTask, half: float = 0.25, n: int = 15) -> np.ndarray | None:
@@ -543,11 +448,7 @@ def _plot_trajectories(fig, key: str, scenario: Scenario, methods: dict[str, Job
 
 def write_plots(out: Path, config: Config, grouped: dict[str, dict[str, JobResult]], paper: dict) -> list[Path]:
     """Reward curves (Fig. 8 style) and trajectories (Fig. 7 style) as PNG files."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = study.pyplot()
     written = []
     n = len(grouped)
     cols = min(4, n)
@@ -557,25 +458,13 @@ def write_plots(out: Path, config: Config, grouped: dict[str, dict[str, JobResul
         _plot_rewards(ax, key, methods, paper.get(key, {}))
         fig, single = plt.subplots(figsize=(6, 4))
         _plot_rewards(single, key, methods, paper.get(key, {}))
-        fig.tight_layout()
-        path = out / f"rewards_{key}.png"
-        fig.savefig(path, dpi=120)
-        plt.close(fig)
-        written.append(path)
+        written.append(study.save_figure(fig, out / f"rewards_{key}.png", 120))
         fig = plt.figure(figsize=(11, 5))
         _plot_trajectories(fig, key, build_scenario(config, key), methods)
-        fig.tight_layout()
-        path = out / f"trajectories_{key}.png"
-        fig.savefig(path, dpi=120)
-        plt.close(fig)
-        written.append(path)
+        written.append(study.save_figure(fig, out / f"trajectories_{key}.png", 120))
     for ax in list(axes.flat)[n:]:
         ax.axis("off")
-    fig_all.tight_layout()
-    path = out / "rewards_all.png"
-    fig_all.savefig(path, dpi=110)
-    plt.close(fig_all)
-    written.append(path)
+    written.append(study.save_figure(fig_all, out / "rewards_all.png", 110))
     return written
 
 
@@ -584,70 +473,33 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``symlearn experiment table1``."""
     parser.add_argument("--scenarios", nargs="+", default=list(SCENARIOS), choices=list(SCENARIOS), metavar="SCENARIO",
                         help=f"scenarios to run (default: all of {', '.join(SCENARIOS)})")
-    parser.add_argument("--seeds", type=int, default=10, help="independent runs per method (default 10)")
-    parser.add_argument("--updates", type=int, default=500, help="REPS updates per run (default 500)")
-    parser.add_argument("--rollouts", type=int, default=10, help="rollouts per update (default 10)")
-    parser.add_argument("--out", type=Path, required=True, help="output folder")
-    parser.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
-    parser.add_argument("--epsilon", type=float, default=DEFAULT_EPSILON, help=f"REPS KL bound per update (default {DEFAULT_EPSILON})")
-    parser.add_argument("--reuse", type=int, default=DEFAULT_REUSE, help=f"rollouts of the previous update reused (default {DEFAULT_REUSE})")
-    parser.add_argument("--cov-share", type=float, default=DEFAULT_COV_SHARE, help=f"share of epsilon for the covariance (default {DEFAULT_COV_SHARE})")
-    parser.add_argument("--demos", type=int, default=5, help="synthetic demonstrations per task (default 5)")
-    parser.add_argument("--exploration", type=float, default=DEFAULT_EXPLORATION,
-                        help=f"variance added to the ProMP weight covariance [m^2] (default {DEFAULT_EXPLORATION})")
-    parser.add_argument("--seed", type=int, default=0, help="root seed of all random streams (default 0)")
-    parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
-    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    study.add_study_arguments(parser, Config, demos_help="synthetic demonstrations per task", plots_help="skip the PNG plots")
 
 
 def config_from_args(args: argparse.Namespace) -> Config:
     """The :class:`Config` of parsed arguments."""
-    return Config(
-        scenarios=tuple(args.scenarios),
-        seeds=args.seeds,
-        updates=args.updates,
-        rollouts=args.rollouts,
-        epsilon=args.epsilon,
-        reuse=args.reuse,
-        cov_share=args.cov_share,
-        demos=args.demos,
-        exploration=args.exploration,
-        seed=args.seed,
-    )
+    return study.build_config(Config, args, scenarios=tuple(args.scenarios))
 
 
-def run(args: argparse.Namespace) -> int:
-    """Run the study of parsed arguments and write the outputs; 0 on success, 2 on bad options."""
-    try:
-        config = config_from_args(args)
-        positive_int(args.workers, "workers")
-    except ValueError as exc:
-        print(f"symlearn experiment table1: {exc}", file=sys.stderr)
-        return 2
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+def _learn(config: Config, workers: int, progress: bool) -> study.StudyOutput:
+    """Run the study and evaluate it (:func:`run`)."""
     tic = time.perf_counter()
-    results = run_study(config, workers=args.workers, progress=not args.quiet)
+    results = run_study(config, workers=workers, progress=progress)
     grouped: dict[str, dict[str, JobResult]] = {}
     for r in results:
         grouped.setdefault(r.key, {})[r.method] = r
-    claims = evaluate_claims(grouped, config.updates)
-    doc = build_json(config, results, claims)
-    learn_seconds = time.perf_counter() - tic
-    (out / "table1.json").write_text(json.dumps(doc, indent=1), encoding="utf-8")
-    if not args.no_plots:
-        write_plots(out, config, grouped, doc["paper"])
-    total = time.perf_counter() - tic
-    (out / "table1.md").write_text(build_markdown(doc, total), encoding="utf-8")
-    print(f"table1: {len(results)} runs × {config.seeds} seeds in {learn_seconds:.1f} s (with outputs {total:.1f} s); results in {out}")
-    return 0
+    doc = build_json(config, results, evaluate_claims(grouped, config.updates))
+    return study.StudyOutput(
+        doc,
+        lambda out: write_plots(out, config, grouped, doc["paper"]),
+        f"{len(results)} runs × {config.seeds} seeds in {time.perf_counter() - tic:.1f} s",
+    )
 
 
-def main(argv: list[str] | None = None) -> int:
-    """``python -m symlearn_ros.experiments.table1``."""
-    parser = argparse.ArgumentParser(prog="python -m symlearn_ros.experiments.table1", description=__doc__.splitlines()[0])
-    add_arguments(parser)
-    return run(parser.parse_args(argv))
+#: ``symlearn experiment table1`` and ``python -m symlearn_ros.experiments.table1``.
+COMMAND = study.StudyCommand("table1", __doc__.splitlines()[0], add_arguments, config_from_args, _learn, build_markdown)
+run = COMMAND.run
+main = COMMAND.main
 
 
 if __name__ == "__main__":

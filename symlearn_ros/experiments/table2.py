@@ -106,30 +106,24 @@ update and at the end).
 from __future__ import annotations
 
 import argparse
-import json
-import multiprocessing as mp
 import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import Future, ProcessPoolExecutor, as_completed
+from concurrent.futures import Future, as_completed
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
-from scipy import stats
 
 from sim_bridge.towel_scene import reference_fold_path
-from symlearn_ros.estimation import estimate_surface
-from symlearn_ros.experiments import towel_task
-from symlearn_ros.experiments.table1 import COLORS, _ci95, _fmt, _rng, load_paper_tables
+from symlearn_ros.experiments import study, towel_task
+from symlearn_ros.experiments.study import COLORS, Setup, load_paper_tables, seeded_rng
 from symlearn_ros.experiments.towel_task import FoldShape, TowelTask
 from symlearn_ros.learning import STRATEGIES, make_strategy
 from symlearn_ros.perception.towel_reward import A_REF, B_REF
-from symlearn_ros.promp import ProMP
-from symlearn_ros.reps import DEFAULT_COV_SHARE, check_cov_share, check_epsilon
-from symlearn_ros.surfaces import Surface
-from symlearn_ros.validation import positive_float, positive_int
+from symlearn_ros.reps import DEFAULT_COV_SHARE
+from symlearn_ros.validation import positive_int
 
 #: Key of the study in ``table2.json`` (the task name, DESIGN.md §6).
 SCENARIO = "towel_fold"
@@ -164,17 +158,7 @@ class Config:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        positive_int(self.seeds, "seeds", minimum=2)
-        positive_int(self.updates, "updates")
-        positive_int(self.rollouts, "rollouts", minimum=2)
-        positive_int(self.reuse, "reuse", minimum=0)
-        check_epsilon(self.epsilon)
-        check_cov_share(self.cov_share)
-        positive_int(self.n_basis, "n_basis", minimum=2)
-        positive_float(self.width, "width")
-        positive_int(self.demos, "demos", minimum=2)
-        positive_float(self.exploration, "exploration")
-        positive_int(self.seed, "seed", minimum=0)
+        study.check_settings(self, {"rollouts": 2})
 
     @property
     def at(self) -> list[int]:
@@ -192,36 +176,10 @@ class Config:
         return len(METHODS) * (self.updates + 1) * self.seeds * (self.rollouts + 1) + self.seeds + 1
 
 
-@dataclass(frozen=True)
-class Setup:
-    """What both methods start from (deterministic given the root seed).
-
-    Attributes
-    ----------
-    left_demos, right_demos : numpy.ndarray, shape (K, N_t, 3)
-        The teacher's demonstrations [m].
-    promp_left, promp_right : ProMP
-        Fitted to them, with the exploration variance.
-    surface : Surface
-        The symmetry plane estimated from them.
-    surface_cov : numpy.ndarray, shape (4, 4)
-        Covariance of the plane's parameters over the demonstrations.
-    """
-
-    left_demos: np.ndarray
-    right_demos: np.ndarray
-    promp_left: ProMP
-    promp_right: ProMP
-    surface: Surface
-    surface_cov: np.ndarray
-
-
 def build_setup(config: Config) -> Setup:
-    """Demonstrations, ProMPs and the symmetry plane estimate of a study."""
-    left, right = towel_task.demos(config.demos, _rng(config, DEMO_STREAM))
-    fit = {"n_basis": config.n_basis, "width": config.width, "min_variance": config.exploration}
-    surface, surface_cov = estimate_surface("plane", left, right)
-    return Setup(left, right, ProMP(**fit).fit(left), ProMP(**fit).fit(right), surface, surface_cov)
+    """Demonstrations, ProMPs and the symmetry plane estimate of a study (``surface_cov`` of shape (4, 4))."""
+    left, right = towel_task.demos(config.demos, seeded_rng(config.seed, DEMO_STREAM))
+    return study.fit_setup(left, right, "plane", n_basis=config.n_basis, width=config.width, exploration=config.exploration)
 
 
 # ------------------------------------------------------------------ scoring
@@ -283,7 +241,7 @@ def score(job: Job, task: TowelTask | None = None) -> Score:
     scorer = _TASK if task is None else task
     if scorer is None:
         raise ValueError("score needs a task outside a worker process")
-    rng = np.random.default_rng(np.random.SeedSequence(list(job.entropy)))
+    rng = seeded_rng(*job.entropy)
     if job.left is None:
         return Score(0.0, shape=scorer.flat_shape(rng))
     out = scorer.evaluate(job.left, job.right, rng)
@@ -309,7 +267,7 @@ def _scorer(workers: int, bar) -> Iterator[Callable[[Sequence[Job]], list[Score]
 
         yield serial
         return
-    with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init_worker) as pool:
+    with study.process_pool(workers, _init_worker) as pool:
 
         def parallel(jobs: Sequence[Job]) -> list[Score]:
             futures: list[Future[Score]] = [pool.submit(score, job) for job in jobs]
@@ -390,8 +348,6 @@ def run_study(config: Config, workers: int = 2, progress: bool = True) -> StudyR
         Identical for any ``workers`` (given ``config``).
     """
     n_workers = positive_int(workers, "workers")
-    from tqdm import tqdm
-
     tic = time.perf_counter()
     setup = build_setup(config)
     b, r, u = config.seeds, config.rollouts, config.updates
@@ -401,13 +357,13 @@ def run_study(config: Config, workers: int = 2, progress: bool = True) -> StudyR
                          n_steps=towel_task.N_STEPS, n_runs=b, surface_min_variance=towel_task.SURFACE_MIN_VARIANCE)
         for m in METHODS
     }
-    rngs = {m: [_rng(config, LEARN_STREAM, STRATEGIES.index(m), i) for i in range(b)] for m in METHODS}
+    rngs = {m: [seeded_rng(config.seed, LEARN_STREAM, STRATEGIES.index(m), i) for i in range(b)] for m in METHODS}
     results = {
         m: MethodResult(m, np.empty((u + 1, b, r)), np.zeros((u + 1, b, r), bool), np.zeros((u + 1, b, r), bool),
                         np.empty((u + 1, b)), np.empty((u + 1, b, 3)), n_params=strategies[m].n_params)
         for m in METHODS
     }
-    bar = tqdm(total=config.n_scores, desc="table2", unit="rollout", disable=not progress, file=sys.stderr)
+    bar = study.progress_bar(config.n_scores, "table2", "rollout", progress)
     with _scorer(min(n_workers, config.n_scores), bar) as run_jobs:
         extra = [Job(None, None, (config.seed, FLAT_STREAM, i)) for i in range(b)]
         extra.append(Job(*reference_fold_path(towel_task.N_STEPS), (config.seed, REFERENCE_STREAM)))
@@ -445,11 +401,6 @@ def run_study(config: Config, workers: int = 2, progress: bool = True) -> StudyR
 
 
 # ------------------------------------------------------------------ results
-def _std(values: np.ndarray) -> np.ndarray:
-    """Sample standard deviation over the seeds (last axis)."""
-    return np.std(values, axis=-1, ddof=1)
-
-
 def _summary(res: MethodResult, at: list[int]) -> dict:
     """A method's ``table2.json`` entry (DESIGN.md §6 keys first; lists over the iterations 0 .. updates).
 
@@ -461,25 +412,16 @@ def _summary(res: MethodResult, at: list[int]) -> dict:
     """
     means = res.rollout.mean(axis=2)  # (updates + 1, seeds): each iteration's mean rollout reward
     return {
-        "at": at,
-        "mean": means[at].mean(axis=1).tolist(),
-        "std": _std(means[at]).tolist(),
-        "curve_mean": means.mean(axis=1).tolist(),
-        "curve_std": _std(means).tolist(),
+        **study.curve_summary(means, at),
         "rollout_spread": res.rollout.std(axis=2, ddof=1).mean(axis=1).tolist(),
         "policy_mean": res.policy.mean(axis=1).tolist(),
-        "policy_std": _std(res.policy).tolist(),
+        "policy_std": study.sample_std(res.policy).tolist(),
         "kept_mean": [float(x[c].mean()) if c.any() else None for x, c in zip(res.rollout, ~(res.slipped | res.failed))],
         "slipped": res.slipped.mean(axis=(1, 2)).tolist(),
         "failed": res.failed.mean(axis=(1, 2)).tolist(),
         "final_policy": {name: res.policy_shape[-1, :, j].tolist() for j, name in enumerate(("a", "b", "slope"))},
         "n_params": res.n_params,
     }
-
-
-def _welch(a: np.ndarray, b: np.ndarray) -> float:
-    """One-sided Welch t-test p-value of "mean(a) > mean(b)" (NaN if both are constant)."""
-    return float(stats.ttest_ind(a, b, equal_var=False, alternative="greater").pvalue)
 
 
 def fold_check(shape: np.ndarray, flat_slope: np.ndarray, a_ref: float, b_ref: float) -> dict:
@@ -542,9 +484,9 @@ def evaluate_claims(result: StudyResult) -> dict:
         return {
             "iteration": k,
             "difference": float(a.mean() - b.mean()),
-            "p": _welch(a, b),
+            "p": study.welch_p(a, b),
             "policy_difference": float(rsl.policy[k].mean() - dl.policy[k].mean()),
-            "policy_p": _welch(rsl.policy[k], dl.policy[k]),
+            "policy_p": study.welch_p(rsl.policy[k], dl.policy[k]),
         }
 
     first, end = compare(1), compare(result.config.updates)
@@ -570,12 +512,7 @@ def build_json(result: StudyResult, claims: dict) -> dict:
     ref = result.reference
     return {
         "protocol": {
-            "n_basis": config.n_basis,
-            "width": config.width,
-            "updates": config.updates,
-            "rollouts": config.rollouts,
-            "reuse": config.reuse,
-            "seeds": config.seeds,
+            **study.protocol(config, "reuse"),
             "statistic": "mean ± sample std over the seeds of each iteration's mean rollout reward",
         },
         "settings": asdict(config),
@@ -608,7 +545,7 @@ def build_markdown(doc: dict, total_seconds: float) -> str:
     paper = doc["paper"][SCENARIO]
     at = next(iter(methods.values()))["at"]
     n_iter = len(next(iter(methods.values()))["curve_mean"])
-    header = ["method", "source"] + ["START" if a == 0 else f"{a} update{'s' if a > 1 else ''}" for a in at]
+    header = ["method", "source"] + [study.iteration_label(a) for a in at]
     lines = [
         "# Table II: reward while learning to fold a towel",
         "",
@@ -620,29 +557,20 @@ def build_markdown(doc: dict, total_seconds: float) -> str:
         "`paper`: Table II as printed (one real-robot run; its ± is the spread over the rollouts, comparable with "
         "our *rollout spread* below, not with our ± over seeds).",
         "",
-        "| " + " | ".join(header) + " |",
-        "|" + "---|" * len(header),
+        *study.markdown_head(header),
     ]
     for m, res in methods.items():
-        lines.append("| " + " | ".join([m, "ours"] + [_fmt(a, b) for a, b in zip(res["mean"], res["std"])]) + " |")
-        cells = [_fmt(a, b) for k, a, b in zip(paper[m]["at"], paper[m]["mean"], paper[m]["std"]) if k in at]
-        lines.append("| " + " | ".join([m, "paper"] + cells) + " |")
-    lines += [
-        "",
-        "## Per iteration (ours)",
-        "",
-        "| method | quantity | " + " | ".join(map(str, range(n_iter))) + " |",
-        "|---|---|" + "---|" * n_iter,
-    ]
+        lines += study.comparison_rows([m], res, paper[m], at)
+    lines += ["", "## Per iteration (ours)", "", *study.markdown_head(["method", "quantity", *map(str, range(n_iter))])]
     for m, res in methods.items():
         rows = {
-            "mean policy": [_fmt(a, b) for a, b in zip(res["policy_mean"], res["policy_std"])],
+            "mean policy": [study.format_mean_std(a, b) for a, b in zip(res["policy_mean"], res["policy_std"])],
             "rollout spread": [f"{v:.2f}" for v in res["rollout_spread"]],
             "rollouts that kept the towel": ["—" if v is None else f"{v:.2f}" for v in res["kept_mean"]],
             "grip slipped": [f"{100 * v:.0f} %" for v in res["slipped"]],
             "failed (workspace, IK, limits)": [f"{100 * v:.0f} %" for v in res["failed"]],
         }
-        lines += [f"| {m} | {label} | " + " | ".join(cells) + " |" for label, cells in rows.items()]
+        lines += [study.markdown_row([m, label, *cells]) for label, cells in rows.items()]
     c = doc["claims"]
     refs = doc["references"]
     rf = refs["reference_fold"]
@@ -686,15 +614,14 @@ def build_markdown(doc: dict, total_seconds: float) -> str:
     lines += [
         "",
         f"All claims hold: {_yes(c['holds'])}.",
-        "",
+    ]
+    lines += study.markdown_footer(
         "Plots: `rewards_towel_fold.png` (Fig. 9 style: −R on a log scale, mean and 95 % CI of the mean over the "
         "seeds, the band's lower edge clipped at 1 % of the mean; left the mean rollout reward with the paper's "
         "Table II, right the mean policy's), `towel_strip_<method>.png` (roof-camera colour image of run 0's "
         "mean-policy fold at START, after the first update and at the end).",
-        "",
-        f"Total wall time: {total_seconds:.1f} s.",
-        "",
-    ]
+        total_seconds,
+    )
     return "\n".join(lines)
 
 
@@ -707,31 +634,17 @@ def _plot_rewards(ax, result: StudyResult, policy: bool, paper: dict | None) -> 
     """
     for m, res in result.methods.items():
         values = res.policy if policy else res.rollout.mean(axis=2)  # (iterations, seeds)
-        cost, ci = -values.mean(axis=1), _ci95(values)
-        x = np.arange(cost.size)
-        ax.plot(x, cost, "o-", ms=3, color=COLORS[m], label=f"{m} ({res.n_params} params)")
-        # On the log axis the band's lower edge is clipped at 1 % of the mean.
-        ax.fill_between(x, np.maximum(cost - ci, 0.01 * cost), cost + ci, color=COLORS[m], alpha=0.25, lw=0)
+        study.plot_cost_band(ax, values, COLORS[m], f"{m} ({res.n_params} params)", "o-", ms=3)
         if paper is not None:
-            p = paper[m]
-            ax.errorbar(np.asarray(p["at"]) + 0.05, -np.asarray(p["mean"]), yerr=p["std"], fmt="s", ms=3, capsize=2,
-                        color=COLORS[m], alpha=0.6, label=f"{m} paper (± std over rollouts)")
-    ax.set_yscale("log")
-    ax.set_xlabel("policy updates")
-    ax.set_ylabel("−R (log scale)")
+            study.plot_paper_points(ax, paper[m], COLORS[m], f"{m} paper (± std over rollouts)", shift=0.05, fmt="s", capsize=2)
     ax.set_title(("mean-policy reward" if policy else "mean rollout reward") + f", {result.config.seeds} seeds", fontsize=10)
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7)
+    study.finish_cost_axes(ax, "policy updates")
 
 
 def _strip(path: Path, method: str, res: MethodResult, strip_at: Sequence[int]) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     from symlearn_ros.perception.towel_reward import segment_towel
 
+    plt = study.pyplot()
     frames = [res.images[k] for k in strip_at]
     towel = np.any([segment_towel(rgb) for rgb in frames], axis=0)
     rows, cols = np.flatnonzero(towel.any(axis=1)), np.flatnonzero(towel.any(axis=0))
@@ -746,93 +659,48 @@ def _strip(path: Path, method: str, res: MethodResult, strip_at: Sequence[int]) 
         ax.set_xticks([])
         ax.set_yticks([])
     fig.suptitle(f"{method}: mean policy of run 0, roof camera (A_r × B_r = {100 * A_REF:.0f} × {100 * B_REF:.0f} cm)", fontsize=10)
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return study.save_figure(fig, path, 90, tight=False)
 
 
 def write_plots(out: Path, result: StudyResult) -> list[Path]:
     """Reward curves (Fig. 9 style) and the towel image strips as PNG files."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = study.pyplot()
     paper = load_paper_tables()["table2"][SCENARIO]
     fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
     _plot_rewards(axes[0], result, False, paper)
     _plot_rewards(axes[1], result, True, None)
     axes[1].yaxis.set_tick_params(labelleft=True)
     fig.suptitle("Towel fold (Table II / Fig. 9): 95 % CI of the mean over the seeds", fontsize=10)
-    fig.tight_layout()
-    path = out / f"rewards_{SCENARIO}.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    path = study.save_figure(fig, out / f"rewards_{SCENARIO}.png", 110)
     return [path] + [_strip(out / f"towel_strip_{m}.png", m, r, result.config.strip_at) for m, r in result.methods.items()]
 
 
 # ---------------------------------------------------------------------- CLI
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``symlearn experiment table2``."""
-    parser.add_argument("--seeds", type=int, default=5, help="independent runs per method (default 5)")
-    parser.add_argument("--updates", type=int, default=towel_task.UPDATES, help=f"REPS updates per run (default {towel_task.UPDATES})")
-    parser.add_argument("--rollouts", type=int, default=towel_task.ROLLOUTS, help=f"rollouts per update (default {towel_task.ROLLOUTS})")
-    parser.add_argument("--reuse", type=int, default=towel_task.REUSE, help=f"rollouts of the previous update reused (default {towel_task.REUSE})")
-    parser.add_argument("--out", type=Path, required=True, help="output folder")
-    parser.add_argument("--workers", type=int, default=2, help="worker processes scoring the rollouts (default 2)")
-    parser.add_argument("--epsilon", type=float, default=towel_task.EPSILON, help=f"REPS KL bound per update (default {towel_task.EPSILON})")
-    parser.add_argument("--cov-share", type=float, default=DEFAULT_COV_SHARE, help=f"share of epsilon for the covariance (default {DEFAULT_COV_SHARE})")
-    parser.add_argument("--demos", type=int, default=5, help="teacher demonstrations (default 5)")
-    parser.add_argument("--exploration", type=float, default=towel_task.EXPLORATION,
-                        help=f"variance added to the ProMP weight covariance [m^2] (default {towel_task.EXPLORATION:g})")
-    parser.add_argument("--seed", type=int, default=0, help="root seed of all random streams (default 0)")
-    parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots and image strips")
-    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    study.add_study_arguments(parser, Config, demos_help="teacher demonstrations", plots_help="skip the PNG plots and image strips",
+                              workers_help="worker processes scoring the rollouts")
 
 
 def config_from_args(args: argparse.Namespace) -> Config:
     """The :class:`Config` of parsed arguments."""
-    return Config(
-        seeds=args.seeds,
-        updates=args.updates,
-        rollouts=args.rollouts,
-        reuse=args.reuse,
-        epsilon=args.epsilon,
-        cov_share=args.cov_share,
-        demos=args.demos,
-        exploration=args.exploration,
-        seed=args.seed,
+    return study.build_config(Config, args)
+
+
+def _learn(config: Config, workers: int, progress: bool) -> study.StudyOutput:
+    """Run the study and evaluate it (:func:`run`)."""
+    result = run_study(config, workers=workers, progress=progress)
+    return study.StudyOutput(
+        build_json(result, evaluate_claims(result)),
+        lambda out: write_plots(out, result),
+        f"{len(METHODS)} methods × {config.seeds} seeds, {config.n_scores} rollouts scored in {result.seconds:.1f} s",
     )
 
 
-def run(args: argparse.Namespace) -> int:
-    """Run the study of parsed arguments and write the outputs; 0 on success, 2 on bad options."""
-    try:
-        config = config_from_args(args)
-        positive_int(args.workers, "workers")
-    except ValueError as exc:
-        print(f"symlearn experiment table2: {exc}", file=sys.stderr)
-        return 2
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    tic = time.perf_counter()
-    result = run_study(config, workers=args.workers, progress=not args.quiet)
-    doc = build_json(result, evaluate_claims(result))
-    (out / "table2.json").write_text(json.dumps(doc, indent=1), encoding="utf-8")
-    if not args.no_plots:
-        write_plots(out, result)
-    total = time.perf_counter() - tic
-    (out / "table2.md").write_text(build_markdown(doc, total), encoding="utf-8")
-    print(f"table2: {len(METHODS)} methods × {config.seeds} seeds, {config.n_scores} rollouts scored in "
-          f"{result.seconds:.1f} s (with outputs {total:.1f} s); results in {out}")
-    return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m symlearn_ros.experiments.table2``."""
-    parser = argparse.ArgumentParser(prog="python -m symlearn_ros.experiments.table2", description=__doc__.splitlines()[0])
-    add_arguments(parser)
-    return run(parser.parse_args(argv))
+#: ``symlearn experiment table2`` and ``python -m symlearn_ros.experiments.table2``.
+COMMAND = study.StudyCommand("table2", __doc__.splitlines()[0], add_arguments, config_from_args, _learn, build_markdown)
+run = COMMAND.run
+main = COMMAND.main
 
 
 if __name__ == "__main__":

@@ -25,7 +25,6 @@ import numpy as np
 from geometry_msgs.msg import Point
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.node import Node
 from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray
@@ -33,7 +32,7 @@ from symlearn_msgs.action import ExecuteRollout
 
 from symlearn_ros.nodes.cdr import Float64ArrayCodec, JointStateCodec
 from symlearn_ros.nodes.common import CONTROL_QOS, Param, declare_parameters, points_to_array, run_node, time_to_sec
-from symlearn_ros.nodes.rt_loop import FastTake
+from symlearn_ros.nodes.rt_loop import FastTake, RtLoopNode
 from symlearn_ros.robot.model import ARMS, DualArmModel, find_robot_dir
 from symlearn_ros.robot.rollout_execution import ArmRolloutExecutor
 
@@ -47,7 +46,7 @@ PARAMS = [
 ]
 
 
-class ArmExecutor(Node):
+class ArmExecutor(RtLoopNode):
     """One arm's executor (see module docstring)."""
 
     def __init__(self) -> None:
@@ -82,15 +81,13 @@ class ArmExecutor(Node):
             callback_group=self.group,
         )
         # Control path on a hidden node that no executor spins (see rt_loop).
-        self.rt_node = Node("_arm_executor_rt", namespace=self.get_namespace(), context=self.context)
+        self._create_rt_node()
         self.sub_state = self.rt_node.create_subscription(JointState, "/joint_states", lambda _m: None, CONTROL_QOS, raw=True)
         self.state_codec = JointStateCodec(self.model.joint_names)
         self.effort_codec = Float64ArrayCodec(7)
         self.pub_effort = self.rt_node.create_publisher(Float64MultiArray, f"/{arm}_effort_controller/commands", CONTROL_QOS)
         self.fast = FastTake(self.rt_node, [self.sub_state])
-        self.running = True
-        self.thread = threading.Thread(target=self._loop, name="control_loop", daemon=True)
-        self.thread.start()
+        self._start_loop("control_loop")
         self.get_logger().info(f"{arm} arm executor ready: computed-torque control on /joint_states")
 
     # ---------------------------------------------------------------- loop
@@ -113,13 +110,6 @@ class ArmExecutor(Node):
             self.get_logger().error("/joint_states with NaN/inf: ignored", throttle_duration_sec=5.0)
             return None
         return q, dq
-
-    def _loop(self) -> None:
-        try:
-            self._run_loop()
-        except Exception:  # noqa: BLE001 - a shutdown invalidates the context under the loop
-            if self.context.ok() and self.running:
-                raise
 
     def _run_loop(self) -> None:
         while self.running:
@@ -235,11 +225,9 @@ class ArmExecutor(Node):
         return result
 
     def close(self) -> None:
-        """Stop the control thread."""
-        self.running = False
-        self.thread.join(timeout=5.0)
+        """Stop the control thread and the action server."""
+        super().close()
         self._server.destroy()
-        self.rt_node.destroy_node()
 
 
 def main(argv: list[str] | None = None) -> int:

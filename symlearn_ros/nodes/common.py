@@ -1,4 +1,4 @@
-"""Shared pieces of the rclpy nodes: parameters, conversions, QoS, main().
+"""Shared pieces of the rclpy nodes: parameters, conversions, QoS, future waits, main().
 
 Each node module declares its parameters as a list of :class:`Param` (name,
 default, description) so that ``--help`` can print them without starting
@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import signal
 import sys
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -23,6 +24,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.task import Future
 
 #: Control path (joint states, effort commands): reliable, ordered, small queue.
 CONTROL_QOS = QoSProfile(depth=20, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
@@ -108,6 +110,57 @@ def run_node(factory: Callable[[], Node], name: str, doc: str, params: Sequence[
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def wait_future(
+    future: Future,
+    timeout: float,
+    what: str,
+    error: type[Exception],
+    poll: float,
+    give_up: Callable[[], str | None] | None = None,
+) -> Any:
+    """Block until ``future`` is done (another thread spins its node); return its result.
+
+    Parameters
+    ----------
+    future : rclpy.task.Future
+        A service response, goal handle or action result to come.
+    timeout : float
+        Longest wait [s, wall time].
+    what : str
+        The call, as error messages name it.
+    error : type of Exception
+        Raised (with ``what`` and the reason) on a time-out, when ``give_up``
+        gives a reason, or when the future holds an exception.
+    poll : float
+        Polling period [s, wall time].
+    give_up : callable, optional
+        Asked on every poll: a reason (non-empty string) to stop waiting, or None.
+
+    Returns
+    -------
+    object
+        ``future.result()``.
+
+    Raises
+    ------
+    Exception
+        ``error``; the future is cancelled on a time-out and when giving up.
+    """
+    deadline = time.monotonic() + timeout
+    while not future.done():
+        if time.monotonic() > deadline:
+            future.cancel()
+            raise error(f"{what}: no answer within {timeout:.0f} s")
+        reason = None if give_up is None else give_up()
+        if reason:
+            future.cancel()
+            raise error(f"{what}: {reason}")
+        time.sleep(poll)
+    if future.exception() is not None:
+        raise error(f"{what}: {future.exception()}")
+    return future.result()
 
 
 def points_to_array(points: Sequence[Point]) -> np.ndarray:

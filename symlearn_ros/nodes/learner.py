@@ -18,7 +18,10 @@ rejected or aborted; an executor whose result has not arrived
 ``result_grace`` sim seconds after the rollout's last sample, i.e. one that
 died or hangs; a node not answering within ``rollout_timeout`` /
 ``service_timeout`` wall seconds) is tried once more, with a doubled approach
-time if the approach was too fast; if the retry fails too, its reward is NaN
+time if the approach was too fast, unless an executor refused its path for
+good (unreachable, outside the workspace, above the joint limits: the same
+path would be refused again). When one arm fails, the other arm's goal is
+cancelled at once (it holds). If it fails for good or its retry fails too, its reward is NaN
 and :class:`symlearn_ros.run.LearningRun` gives it the iteration's lowest
 reward. No rollout is sent while ``/clock`` is silent (the sim or the robot
 driver is down or restarting): the learner waits for it, up to
@@ -49,7 +52,7 @@ from visualization_msgs.msg import MarkerArray
 
 from symlearn_ros.demos import DemoStore
 from symlearn_ros.nodes.action_client import ThreadSafeActionClient
-from symlearn_ros.nodes.common import LATCHED_QOS, Param, array_to_points, declare_parameters, run_node, sec_to_time, time_to_sec
+from symlearn_ros.nodes.common import LATCHED_QOS, Param, array_to_points, declare_parameters, run_node, sec_to_time, time_to_sec, wait_future
 from symlearn_ros.nodes.markers import path_markers, surface_markers
 from symlearn_ros.report import write_run_report
 from symlearn_ros.robot.model import ARMS, DualArmModel, find_robot_dir
@@ -74,6 +77,9 @@ STATE = {
     "stopped": LearningProgress.STATE_STOPPED,
     "failed": LearningProgress.STATE_FAILED,
 }
+
+#: Executor messages of rollouts refused for good: the same path would be refused again, so it is not retried.
+PERMANENT_FAILURES = ("IK failed", "above its limit", "outside the configured workspace", "unit quaternion", "a rollout needs")
 
 
 class RolloutFailed(RuntimeError):
@@ -322,7 +328,11 @@ class Learner(Node):
 
     # ------------------------------------------------------------- rollout
     def _rollout_with_retry(self, run: LearningRun, rollout_id: str, left: np.ndarray, right: np.ndarray):
-        """The RolloutReward of a rollout, trying twice; None if both attempts failed."""
+        """The RolloutReward of a rollout, trying twice; None if both attempts failed.
+
+        A rollout an executor refuses for good (:data:`PERMANENT_FAILURES`: the same path would be
+        refused again) is not tried a second time.
+        """
         approach = self.p["approach_time_after_reset"] if run.spec.scene else self.p["approach_time"]
         for attempt in (1, 2):
             try:
@@ -331,6 +341,8 @@ class Learner(Node):
                 self.get_logger().warning(f"rollout {rollout_id} attempt {attempt} failed: {exc}")
                 if "too fast" in str(exc):
                     approach *= 2.0
+                elif any(reason in str(exc) for reason in PERMANENT_FAILURES):
+                    return None
                 if ("rejected" in str(exc) or "another rollout" in str(exc)) and attempt == 1:
                     # An executor still busy with an earlier rollout (one sent before this learner was
                     # restarted, or one whose result was lost): let it finish before trying again.
@@ -352,19 +364,16 @@ class Learner(Node):
                 raise RolloutFailed(f"the sim clock did not advance by {seconds} s within {timeout} s")
             time.sleep(0.002)
 
-    def _wait(self, future, timeout: float, what: str, sim_deadline: float | None = None):
-        deadline = time.monotonic() + timeout
-        while not future.done():
-            if time.monotonic() > deadline:
-                future.cancel()
-                raise RolloutFailed(f"{what}: no answer within {timeout:.0f} s")
+    def _wait(self, future, timeout: float, what: str, sim_deadline: float | None = None, give_up=None):
+        """:func:`wait_future` raising RolloutFailed; also once the sim clock passes ``sim_deadline`` [s] if given,
+        or when ``give_up()`` returns a reason."""
+
+        def past_due() -> str | None:
             if sim_deadline is not None and self.sim_time is not None and self.sim_time > sim_deadline:
-                future.cancel()
-                raise RolloutFailed(f"{what}: no result {self.p['result_grace']:.1f} s (sim time) after the rollout's end")
-            time.sleep(0.002)
-        if future.exception() is not None:
-            raise RolloutFailed(f"{what}: {future.exception()}")
-        return future.result()
+                return f"no result {self.p['result_grace']:.1f} s (sim time) after the rollout's end"
+            return give_up() if give_up is not None else None
+
+        return wait_future(future, timeout, what, RolloutFailed, 0.002, past_due)
 
     def _call(self, client, request, what: str):
         if not client.wait_for_service(timeout_sec=self.p["service_timeout"]):
@@ -418,15 +427,24 @@ class Learner(Node):
         # Results are due once the last sample has been tracked; an executor that died or hangs misses that
         # (the sim keeps running for the other arm). The wall time-out covers a sim that stopped too.
         due = start_sec + (len(left) - 1) * dt + self.p["result_grace"]
+        futures = {arm: h.get_result_async() for arm, h in handles.items()}
+
+        def an_arm_failed() -> str | None:
+            # One arm refused or aborted (typically at planning, before the start time): stop waiting for
+            # the other, which is cancelled below and holds instead of executing its half alone.
+            for arm, f in futures.items():
+                if f.done() and f.exception() is None and not f.result().result.result.success:
+                    return f"{arm} arm: {f.result().result.result.message}"
+            return None
+
         try:
-            results = {arm: self._wait(h.get_result_async(), self.p["rollout_timeout"], f"{arm} execute", due) for arm, h in handles.items()}
+            results = {arm: self._wait(f, self.p["rollout_timeout"], f"{arm} execute", due, an_arm_failed) for arm, f in futures.items()}
+            failure = an_arm_failed()
+            if failure:
+                raise RolloutFailed(failure)
         except RolloutFailed:
             _cancel_accepted(goals.values())
             raise
-        for arm, res in results.items():
-            if not res.result.result.success:
-                _cancel_accepted(goals.values())  # the other arm stops and holds instead of finishing alone
-                raise RolloutFailed(f"{arm} arm: {res.result.result.message}")
         request = EvaluateRollout.Request(task=spec.name, left=results["left"].result.result, right=results["right"].result.result)
         reward = self._call(self.reward_client, request, "/reward_evaluator/evaluate").reward
         if not reward.success:

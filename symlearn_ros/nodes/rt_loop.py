@@ -9,10 +9,12 @@ subscriptions therefore live on a small hidden node (name starting with
 ``_``, hidden from graph listings as ROS 2 convention has it) that no
 executor spins; a dedicated thread waits on them with :class:`FastTake`.
 Services, actions and parameters stay on the public node and its executor.
+:class:`RtLoopNode` is the public node that owns the hidden node and the thread.
 """
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Sequence
 from typing import Any
 
@@ -59,3 +61,54 @@ class FastTake:
                     break
                 out.append((i, taken[0]))
         return out
+
+
+class RtLoopNode(Node):
+    """A node whose control path runs on a hidden node, in a thread of its own.
+
+    A subclass creates the hidden node with :meth:`_create_rt_node`, its
+    control-path subscriptions and publishers on it, implements
+    :meth:`_run_loop` (which must return soon after ``running`` turns false)
+    and calls :meth:`_start_loop` at the end of its constructor;
+    :meth:`close` stops the thread and destroys the hidden node.
+
+    Attributes
+    ----------
+    rt_node : rclpy.node.Node
+        The hidden node ``_<name>_rt`` in this node's namespace.
+    running : bool
+        True from :meth:`_start_loop` until :meth:`close`.
+    thread : threading.Thread
+        The loop thread (from :meth:`_start_loop`).
+    """
+
+    rt_node: Node
+    running: bool
+    thread: threading.Thread
+
+    def _create_rt_node(self) -> None:
+        """Create :attr:`rt_node`, which no executor spins."""
+        self.rt_node = Node(f"_{self.get_name()}_rt", namespace=self.get_namespace(), context=self.context)
+
+    def _start_loop(self, thread_name: str) -> None:
+        """Set ``running`` and start :meth:`_run_loop` in a daemon thread named ``thread_name``."""
+        self.running = True
+        self.thread = threading.Thread(target=self._loop, name=thread_name, daemon=True)
+        self.thread.start()
+
+    def _run_loop(self) -> None:
+        """The control loop, run in :attr:`thread` while ``running``."""
+        raise NotImplementedError
+
+    def _loop(self) -> None:
+        try:
+            self._run_loop()
+        except Exception:  # noqa: BLE001 - a shutdown invalidates the context under the loop
+            if self.context.ok() and self.running:
+                raise
+
+    def close(self) -> None:
+        """Stop the loop thread (waiting up to 5 s) and destroy the hidden node."""
+        self.running = False
+        self.thread.join(timeout=5.0)
+        self.rt_node.destroy_node()

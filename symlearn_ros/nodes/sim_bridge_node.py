@@ -33,7 +33,6 @@ from pathlib import Path
 import numpy as np
 from rclpy.action import ActionServer, CancelResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Bool, Float64MultiArray, String
@@ -43,7 +42,7 @@ from symlearn_msgs.srv import ResetSim
 from sim_bridge.world import SimWorld
 from symlearn_ros.nodes.cdr import Float64ArrayCodec, JointStateCodec
 from symlearn_ros.nodes.common import CONTROL_QOS, IMAGE_QOS, LATCHED_QOS, Param, declare_parameters, run_node, sec_to_time
-from symlearn_ros.nodes.rt_loop import FastTake
+from symlearn_ros.nodes.rt_loop import FastTake, RtLoopNode
 from symlearn_ros.robot.model import ARMS, DualArmModel, find_robot_dir
 
 PARAMS = [
@@ -61,7 +60,7 @@ PARAMS = [
 ]
 
 
-class SimBridge(Node):
+class SimBridge(RtLoopNode):
     """The simulated robot (see module docstring)."""
 
     def __init__(self) -> None:
@@ -98,7 +97,7 @@ class SimBridge(Node):
         )
 
         # The control path lives on a hidden node that no executor spins (see rt_loop).
-        self.rt_node = Node("_sim_bridge_rt", context=self.context)
+        self._create_rt_node()
         self.cmd_subs = [
             self.rt_node.create_subscription(Float64MultiArray, f"/{arm}_effort_controller/commands", lambda _m: None, CONTROL_QOS, raw=True)
             for arm in ARMS
@@ -109,11 +108,9 @@ class SimBridge(Node):
         self.commands = [np.zeros(7), np.zeros(7)]
         self.command_time = [-np.inf, -np.inf]
         self.applied = [np.zeros(7), np.zeros(7)]
-        self.running = True
         self.steps = 0
         self.holds = 0
-        self.thread = threading.Thread(target=self._loop, name="sim_loop", daemon=True)
-        self.thread.start()
+        self._start_loop("sim_loop")
         self.get_logger().info(
             f"simulating both arms at {p['control_rate']:.0f} Hz ({p['mode']}), "
             f"{len(self.model.joint_names)} joints, scene: {p['task'] or 'arms only'}"
@@ -198,13 +195,6 @@ class SimBridge(Node):
                 return
             got = [a or b for a, b in zip(got, self._take_commands(min(remaining, 0.1)))]
 
-    def _loop(self) -> None:
-        try:
-            self._run_loop()
-        except Exception:  # noqa: BLE001 - a shutdown invalidates the context under the loop
-            if self.context.ok() and self.running:
-                raise
-
     def _run_loop(self) -> None:
         lockstep = self.p["mode"] == "lockstep"
         period = self.world.control_dt
@@ -276,11 +266,9 @@ class SimBridge(Node):
         return result
 
     def close(self) -> None:
-        """Stop the simulation thread."""
-        self.running = False
-        self.thread.join(timeout=5.0)
+        """Stop the simulation thread and the demonstration action server."""
+        super().close()
         self._demo_server.destroy()
-        self.rt_node.destroy_node()
 
 
 def main(argv: list[str] | None = None) -> int:
