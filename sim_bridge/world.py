@@ -166,12 +166,23 @@ class SimWorld:
         return g_left - brake[:7], g_right - brake[7:]
 
     def step(self, tau_left: object, tau_right: object) -> tuple[np.ndarray, np.ndarray]:
-        """Advance one control period under effort commands (ignored while teaching).
+        """Advance one control period under effort commands (ignored while teaching): :meth:`step_arms`,
+        then :meth:`step_scene`.
 
         Returns
         -------
         applied_left, applied_right : numpy.ndarray, shape (7,)
             Motor torques after saturation [N·m] (gravity compensation while teaching).
+        """
+        applied = self.step_arms(tau_left, tau_right)
+        self.step_scene()
+        return applied
+
+    def step_arms(self, tau_left: object, tau_right: object) -> tuple[np.ndarray, np.ndarray]:
+        """The arms' part of :meth:`step`; the scene is stepped by :meth:`step_scene` before the next one.
+
+        The towel follows the grippers and does not push back, so the arms' new state is known (and can
+        be published) before the cloth is stepped to it.
         """
         dt = self.control_dt / self.substeps
         if self._plan is not None:
@@ -187,11 +198,14 @@ class SimWorld:
                 applied = self.arms.step(tau_left, tau_right, dt)
         self.time += self.control_dt
         self._cloth_clock += self.control_dt
+        return applied
+
+    def step_scene(self) -> None:
+        """Step the cloth to the grippers' current positions when a cloth period (``CLOTH_DT``) has passed."""
         if self.scene is not None and self._cloth_clock >= CLOTH_DT - 1e-9:
             self._cloth_clock -= CLOTH_DT
             grips = [None if self.gripper_open[arm] else self.gripper_position(arm) for arm in ARMS]
             self.scene.step(grips[0], grips[1])
-        return applied
 
     def gripper_position(self, arm: str) -> np.ndarray:
         """Current gripper position (3,) [m] from forward kinematics."""

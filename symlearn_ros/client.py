@@ -103,7 +103,6 @@ def record_demos(client, task: str, count: int, seed: int, timeout: float = 120.
         reset = client.call(ResetSim, "/sim_bridge/reset", ResetSim.Request(task=task, seed=seed, demo_index=i, demo_count=count), timeout)
         if not reset.success:
             raise RosError(reset.message)
-        client.sim_time()
         time.sleep(0.2)  # let the hold re-latch at the new pose before recording
         start = client.call(Trigger, "/demo_recorder/start", Trigger.Request(), timeout)
         if not start.success:

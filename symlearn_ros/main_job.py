@@ -28,9 +28,15 @@ from symlearn_ros.launcher import NodeSystem, pick_domain_id
 from symlearn_ros.report import markdown_table, plot_reward_curves
 from symlearn_ros.run import mean_ci95
 
-#: Protocols: (demonstrations, updates, rollouts per update, rollouts reused).
-FULL = (5, 5, 12, 12)
+#: Protocols: (demonstrations, updates, rollouts per update, rollouts reused). FULL is Table II's (5 updates of 12
+#: rollouts) cut to what two runs through the node system do in under 10 minutes on 2 cores; the full Table II
+#: protocol, with several seeds, is ``symlearn experiment table2`` (ROS-free, the same task and scoring).
+FULL = (5, 3, 10, 10)
 QUICK = (3, 2, 4, 4)
+#: Control rate of the main job's simulated robot [Hz] and physics steps per control period (2 ms physics):
+#: computed-torque tracking of the fold stays at 0.04 mm RMS (0.02 mm at 500 Hz) and the lockstep loop of the
+#: sim and both executors runs about 1.4x faster than at the sim bridge's default 500 Hz.
+CONTROL_RATE, PHYSICS_SUBSTEPS = 250.0, 2
 STRATEGIES = ("RSL", "DL")
 SERVICES = ("/learner/start_learning", "/demo_recorder/start", "/sim_bridge/reset", "/reward_evaluator/evaluate")
 #: Relative tolerance of the folded towel's sides against A_r, B_r (the issue's "within 10 %").
@@ -96,6 +102,15 @@ def _strip(images: dict[str, list[tuple[str, Path | None]]], path: Path) -> Path
     return path
 
 
+def _rollout_cell(rewards: np.ndarray) -> str:
+    """Mean ± std of an iteration's executed rollouts, and how many were not executed (NaN: refused or failed)."""
+    done = rewards[np.isfinite(rewards)]
+    if done.size == 0:
+        return f"none of {rewards.size} executed"
+    cell = f"{done.mean():.2f} ± {done.std():.2f}"
+    return cell + (f" ({rewards.size - done.size} of {rewards.size} not executed)" if done.size < rewards.size else "")
+
+
 def write_report(out: Path, runs: dict[str, Path], seconds: float, protocol: tuple[int, int, int, int]) -> Path:
     """The main job's report: table vs the paper, curves, strip, fold check."""
     from symlearn_ros.perception.towel_reward import A_REF, B_REF
@@ -107,7 +122,7 @@ def write_report(out: Path, runs: dict[str, Path], seconds: float, protocol: tup
     rows, curves = [], []
     for name, state in states.items():
         h = state["history"]
-        rows.append([f"{name} ours"] + [f"{np.mean(r['rewards']):.2f} ± {np.std(r['rewards']):.2f}" for r in h])
+        rows.append([f"{name} ours"] + [_rollout_cell(np.array(r["rewards"], dtype=float)) for r in h])
         if name in paper:
             rows.append([f"{name} paper"] + [f"{m:.2f} ± {s:.2f}" for m, s in zip(paper[name]["mean"][:n_it], paper[name]["std"][:n_it])])
         stats = np.array([mean_ci95(np.array(r["rewards"])) for r in h])
@@ -117,9 +132,12 @@ def write_report(out: Path, runs: dict[str, Path], seconds: float, protocol: tup
     images = {}
     for name, state in states.items():
         rid = state["run_id"]
+        starts = sorted(rollouts.glob(f"{rid}-i0000-r*_before.png"))
+        firsts = sorted(rollouts.glob(f"{rid}-i0001-r*_after.png"))  # the first executed rollout of the iteration
         images[name] = [
-            ("start", rollouts / f"{rid}-i0000-r000_before.png"),
-            ("after update 1 (rollout 0)", rollouts / f"{rid}-i0001-r000_after.png"),
+            ("start", starts[0] if starts else None),
+            (f"after update 1 (rollout {firsts[0].stem.split('-r')[-1].split('_')[0]})" if firsts else "after update 1",
+             firsts[0] if firsts else None),
             ("final mean policy", rollouts / f"{rid}-final-mean_after.png"),
         ]
     _strip(images, out / "towel_strip.png")
@@ -149,7 +167,8 @@ def write_report(out: Path, runs: dict[str, Path], seconds: float, protocol: tup
         f"Simulated dual-arm Baxter, {d} kinesthetic demonstrations by the scripted teacher, ProMPs with M = 15, h = 0.0167, "
         f"{updates} updates of {rollouts_n} rollouts reusing the previous {reuse}, one seed; wall time {seconds / 60:.1f} min.",
         "Rewards are R = R_acc + R_shape + R_wrinkle (eqs. 11-12) from the roof Kinect; 0 is best. "
-        "Ours: mean ± std over the rollouts of each iteration (the paper's statistic over its rollouts).",
+        "Ours: mean ± std over the executed rollouts of each iteration (the paper's statistic over its rollouts); "
+        "a rollout is not executed when an executor refuses its path (joint limits, workspace, IK) or fails it.",
         "",
         markdown_table(header, rows),
         "",
@@ -184,7 +203,7 @@ def run(args: argparse.Namespace) -> int:
     os.environ["ROS_DOMAIN_ID"] = str(domain)
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     params = system_params(data)
-    params["sim_bridge"].update(task="towel_fold", seed=args.seed)
+    params["sim_bridge"].update(task="towel_fold", seed=args.seed, control_rate=CONTROL_RATE, physics_substeps=PHYSICS_SUBSTEPS)
     system = NodeSystem(domain, out / "logs", params)
     log(f"starting {len(system.nodes)} nodes on ROS_DOMAIN_ID={domain} (localhost only); logs in {out / 'logs'}")
     system.start()

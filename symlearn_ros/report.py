@@ -35,7 +35,8 @@ def plot_reward_curves(curves: Sequence[tuple[str, np.ndarray, np.ndarray, np.nd
     Parameters
     ----------
     curves : sequence of (label, update (n,), mean (n,), low (n,), high (n,))
-        Rewards are negative (0 best); the plot shows the cost ``-R`` on a log axis.
+        Rewards are negative (0 best); the plot shows the cost ``-R`` on a log axis, the
+        band's lower edge clipped at 1 % of the mean.
     path : Path
         PNG to write.
     """
@@ -43,7 +44,8 @@ def plot_reward_curves(curves: Sequence[tuple[str, np.ndarray, np.ndarray, np.nd
     for label, x, mean, low, high in curves:
         cost = np.maximum(-np.asarray(mean), 1e-9)
         line = ax.plot(x, cost, marker="o", ms=3, label=label)[0]
-        ax.fill_between(x, np.maximum(-np.asarray(high), 1e-9), np.maximum(-np.asarray(low), 1e-9), color=line.get_color(), alpha=0.2)
+        # On the log axis the band's lower edge is clipped at 1 % of the mean (as in the Table I/II plots).
+        ax.fill_between(x, np.maximum(-np.asarray(high), 0.01 * cost), np.maximum(-np.asarray(low), cost), color=line.get_color(), alpha=0.2)
     ax.set_yscale("log")
     ax.set_xlabel("policy update")
     ax.set_ylabel("-reward (log scale; lower is better)")

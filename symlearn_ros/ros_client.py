@@ -19,10 +19,10 @@ from rclpy.context import Context
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.parameter import Parameter
 from rcl_interfaces.srv import SetParameters
-from rosgraph_msgs.msg import Clock
 
 from symlearn_ros.nodes.action_client import ThreadSafeActionClient
-from symlearn_ros.nodes.common import time_to_sec, wait_future
+from symlearn_ros.nodes.common import wait_future
+from symlearn_ros.nodes.rt_loop import ClockFollower
 
 
 class RosError(RuntimeError):
@@ -46,7 +46,7 @@ class RosClient:
         self.executor = MultiThreadedExecutor(num_threads=4, context=self.context)
         self.executor.add_node(self.node)
         self._sim_time: float | None = None
-        self.node.create_subscription(Clock, "/clock", self._on_clock, 10, callback_group=self.group)
+        self._clock: ClockFollower | None = None  # /clock is followed from the first sim_time() on
         self._clients: dict[tuple[str, str], Any] = {}
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
@@ -63,11 +63,13 @@ class RosClient:
                     return
                 print(f"RosClient: a callback raised {type(exc).__name__}: {exc}; still spinning", file=sys.stderr)
 
-    def _on_clock(self, msg: Clock) -> None:
-        self._sim_time = time_to_sec(msg.clock)
+    def _on_clock(self, sim_time: float) -> None:
+        self._sim_time = sim_time
 
     def sim_time(self, timeout: float = 10.0) -> float:
-        """Latest sim time from ``/clock`` [s] (waits for the first message)."""
+        """Latest sim time from ``/clock`` [s] (subscribes on the first call and waits for the first message)."""
+        if self._clock is None:
+            self._clock = ClockFollower(self.node, self._on_clock)  # a thread of its own, not the executor
         deadline = time.monotonic() + timeout
         while self._sim_time is None:
             if time.monotonic() > deadline:
@@ -141,6 +143,8 @@ class RosClient:
 
     def close(self) -> None:
         """Destroy the node and shut its context down."""
+        if self._clock is not None:
+            self._clock.close()
         self.executor.shutdown(timeout_sec=1.0)
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)

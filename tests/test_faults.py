@@ -54,6 +54,9 @@ pytestmark = pytest.mark.timeout(400)
 
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = DualArmModel()
+#: Domain of the tests that run a Learner in this process without a robot: not the module's node system's
+#: (whose /clock and executors it would otherwise find). 215..232 are valid Fast DDS ids the conftest leaves free.
+ALONE_DOMAIN = 215 + os.getpid() % 17
 SERVICES = ("/learner/start_learning", "/demo_recorder/start", "/sim_bridge/reset", "/reward_evaluator/evaluate")
 PARAMS = {
     # Failure detection in seconds instead of minutes; a rollout takes ~8.5 s of sim time.
@@ -143,7 +146,7 @@ def test_watchdog_brings_the_arms_to_rest_when_the_executors_die_mid_motion(syst
         path = ProMP(10, 0.02).fit(left).mean_trajectory(60)
         goal = ExecuteRollout.Goal()
         goal.rollout.rollout_id, goal.rollout.arm, goal.rollout.dt = "watchdog", "left", 0.05
-        goal.rollout.start_time = sec_to_time(client.sim_time() + 1.5)
+        goal.rollout.start_time = sec_to_time(client.sim_time() + 4.0)  # room for action discovery on a loaded machine
         goal.rollout.positions = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in path]
         # Start the rollout (do not wait for it) and kill both executors while the left arm moves.
         threading.Thread(target=lambda: _ignore(client.send_goal, ExecuteRollout, "/left/arm_executor/execute_rollout", goal, 60.0), daemon=True).start()
@@ -417,7 +420,8 @@ def test_a_run_killed_after_its_last_update_gets_its_final_rollout_and_report_on
     while not run.finished:
         run.complete(run.propose(), [-1.0, -2.0])
     assert run.state["status"] == "completed" and not (run.run_dir / "report.md").exists()
-    rclpy.init(args=["resume_test", "--ros-args", "-p", f"data_dir:={data}", "-p", "retry_pause:=0.0", "-p", "rollout_timeout:=1.0"])
+    rclpy.init(args=["resume_test", "--ros-args", "-p", f"data_dir:={data}", "-p", "retry_pause:=0.0", "-p", "rollout_timeout:=1.0"],
+               domain_id=ALONE_DOMAIN)
     try:
         from symlearn_ros.nodes.learner import Learner
 
@@ -459,7 +463,7 @@ def test_a_path_refused_for_good_is_not_tried_again_but_a_lost_answer_is(tmp_pat
 
     from symlearn_ros.nodes.learner import Learner, RolloutFailed
 
-    rclpy.init(args=["retry_test", "--ros-args", "-p", f"data_dir:={tmp_path}", "-p", "approach_time:=2.0"])
+    rclpy.init(args=["retry_test", "--ros-args", "-p", f"data_dir:={tmp_path}", "-p", "approach_time:=2.0"], domain_id=ALONE_DOMAIN)
     try:
         learner = Learner()
         approaches = []

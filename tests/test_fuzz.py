@@ -323,7 +323,10 @@ def nodes(tmp_path_factory):
     escape = data / "runs" / "bad-checkpoint"
     escape.mkdir()
     (escape / "state.json").write_text(json.dumps({"format": "symlearn_ros.run", "version": 1, "checkpoint": "../../../../etc/passwd", "config": {}}))
-    rclpy.init(args=["fuzz", "--ros-args", "-p", f"data_dir:={data}", "-p", "image_timeout:=0.01", "-p", "state_timeout:=0.0", "-p", "feedback_rate:=200.0", "-p", "arm:=left"])
+    # Nothing spins these nodes: the learner's rollouts (it sees the in-process sim's /clock) wait for answers
+    # that never come, so its time-outs are short enough for a stopped run to end within a test.
+    rclpy.init(args=["fuzz", "--ros-args", "-p", f"data_dir:={data}", "-p", "image_timeout:=0.01", "-p", "state_timeout:=0.0", "-p", "feedback_rate:=200.0", "-p", "arm:=left",
+                     "-p", "service_timeout:=1.0", "-p", "rollout_timeout:=2.0"])
     from symlearn_ros.nodes.arm_executor import ArmExecutor
     from symlearn_ros.nodes.demo_recorder import DemoRecorder
     from symlearn_ros.nodes.learner import Learner

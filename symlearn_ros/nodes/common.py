@@ -9,6 +9,7 @@ SIGTERM.
 
 from __future__ import annotations
 
+import gc
 import signal
 import sys
 import time
@@ -97,6 +98,10 @@ def run_node(factory: Callable[[], Node], name: str, doc: str, params: Sequence[
     node = None
     try:
         node = factory()
+        # Everything made so far (modules, the Pinocchio model, the node) is long-lived: keep it out of the
+        # garbage collector's full collections, which otherwise scan ~70k objects for 100-200 ms here and
+        # stall the lockstep control loop past its command time-out.
+        gc.freeze()
         executor = MultiThreadedExecutor(num_threads=4)
         executor.add_node(node)
         executor.spin()

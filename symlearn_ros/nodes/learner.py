@@ -43,7 +43,7 @@ import numpy as np
 from geometry_msgs.msg import Quaternion
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
-from rosgraph_msgs.msg import Clock
+from rclpy.task import Future
 from std_srvs.srv import Trigger
 from symlearn_msgs.action import ExecuteRollout
 from symlearn_msgs.msg import CartesianRollout, LearningProgress
@@ -52,8 +52,9 @@ from visualization_msgs.msg import MarkerArray
 
 from symlearn_ros.demos import DemoStore
 from symlearn_ros.nodes.action_client import ThreadSafeActionClient
-from symlearn_ros.nodes.common import LATCHED_QOS, Param, array_to_points, declare_parameters, run_node, sec_to_time, time_to_sec, wait_future
+from symlearn_ros.nodes.common import LATCHED_QOS, Param, array_to_points, declare_parameters, run_node, sec_to_time, wait_future
 from symlearn_ros.nodes.markers import path_markers, surface_markers
+from symlearn_ros.nodes.rt_loop import ClockFollower
 from symlearn_ros.report import write_run_report
 from symlearn_ros.robot.model import ARMS, DualArmModel, find_robot_dir
 from symlearn_ros.run import LearningRun, RunConfig
@@ -63,7 +64,7 @@ from symlearn_ros.tasks import task_spec
 PARAMS = [
     Param("data_dir", "symlearn_data", "data directory: demos in <data_dir>/demos, runs in <data_dir>/runs"),
     Param("approach_time", 2.0, "sim seconds between sending a rollout and its common start time (the arms approach its first point)"),
-    Param("approach_time_after_reset", 1.0, "approach time for tasks whose scene is reset before every rollout (the arms start at the demonstrated start)"),
+    Param("approach_time_after_reset", 0.5, "approach time for tasks whose scene is reset before every rollout (the arms start where the demonstrations start, millimetres to centimetres from a rollout's start)"),
     Param("rollout_timeout", 120.0, "wall seconds after which a rollout that has not finished counts as failed"),
     Param("service_timeout", 30.0, "wall seconds to wait for the reset and reward services"),
     Param("result_grace", 5.0, "sim seconds after a rollout's last sample by which both arms' results must have arrived (a dead executor fails the rollout then, not after rollout_timeout)"),
@@ -78,6 +79,11 @@ STATE = {
     "failed": LearningProgress.STATE_FAILED,
 }
 
+#: Polling period [s, wall] of the waits for answers and for the sim clock (a shorter one only costs CPU the
+#: lockstep simulation needs).
+POLL = 0.01
+#: Longest wait [s, wall] for the executors to acknowledge the cancellation of a failed rollout's goals.
+CANCEL_SETTLE = 2.0
 #: Executor messages of rollouts refused for good: the same path would be refused again, so it is not retried.
 PERMANENT_FAILURES = ("IK failed", "above its limit", "outside the configured workspace", "unit quaternion", "a rollout needs")
 
@@ -107,7 +113,7 @@ class Learner(Node):
         self.last_progress: dict[str, LearningProgress] = {}
         self.sim_time: float | None = None
         self.clock_wall = -float("inf")  # when the last /clock arrived (wall): is the robot running?
-        self.create_subscription(Clock, "/clock", self._on_clock, 10, callback_group=self.group)
+        self.clock = ClockFollower(self, self._on_clock)  # not on the executor: see ClockFollower
         self.pub_progress = self.create_publisher(LearningProgress, "~/progress", LATCHED_QOS)
         self.pub_markers = self.create_publisher(MarkerArray, "~/markers", LATCHED_QOS)
         self.executors = {arm: ThreadSafeActionClient(self, ExecuteRollout, f"/{arm}/arm_executor/execute_rollout", callback_group=self.group) for arm in ARMS}
@@ -121,8 +127,13 @@ class Learner(Node):
             self.get_logger().warning(f"run {run_id} was interrupted; resume it with StartLearning.resume_run_id = {run_id!r}")
         self.get_logger().info(f"learner ready; runs go to {self.runs_dir}")
 
-    def _on_clock(self, msg: Clock) -> None:
-        self.sim_time = time_to_sec(msg.clock)
+    def destroy_node(self) -> None:
+        """Stop following /clock, then destroy the node."""
+        self.clock.close()
+        super().destroy_node()
+
+    def _on_clock(self, sim_time: float) -> None:
+        self.sim_time = sim_time
         self.clock_wall = time.monotonic()
 
     def _wait_for_robot(self) -> None:
@@ -362,18 +373,17 @@ class Learner(Node):
         while self.sim_time < target:
             if time.monotonic() > deadline:
                 raise RolloutFailed(f"the sim clock did not advance by {seconds} s within {timeout} s")
-            time.sleep(0.002)
+            time.sleep(POLL)
 
-    def _wait(self, future, timeout: float, what: str, sim_deadline: float | None = None, give_up=None):
-        """:func:`wait_future` raising RolloutFailed; also once the sim clock passes ``sim_deadline`` [s] if given,
-        or when ``give_up()`` returns a reason."""
+    def _wait(self, future, timeout: float, what: str, sim_deadline: float | None = None):
+        """:func:`wait_future` raising RolloutFailed; also once the sim clock passes ``sim_deadline`` [s] if given."""
 
         def past_due() -> str | None:
             if sim_deadline is not None and self.sim_time is not None and self.sim_time > sim_deadline:
                 return f"no result {self.p['result_grace']:.1f} s (sim time) after the rollout's end"
-            return give_up() if give_up is not None else None
+            return None
 
-        return wait_future(future, timeout, what, RolloutFailed, 0.002, past_due)
+        return wait_future(future, timeout, what, RolloutFailed, POLL, past_due)
 
     def _call(self, client, request, what: str):
         if not client.wait_for_service(timeout_sec=self.p["service_timeout"]):
@@ -428,28 +438,51 @@ class Learner(Node):
         # (the sim keeps running for the other arm). The wall time-out covers a sim that stopped too.
         due = start_sec + (len(left) - 1) * dt + self.p["result_grace"]
         futures = {arm: h.get_result_async() for arm, h in handles.items()}
-
-        def an_arm_failed() -> str | None:
-            # One arm refused or aborted (typically at planning, before the start time): stop waiting for
-            # the other, which is cancelled below and holds instead of executing its half alone.
-            for arm, f in futures.items():
-                if f.done() and f.exception() is None and not f.result().result.result.success:
-                    return f"{arm} arm: {f.result().result.result.message}"
-            return None
-
         try:
-            results = {arm: self._wait(f, self.p["rollout_timeout"], f"{arm} execute", due, an_arm_failed) for arm, f in futures.items()}
-            failure = an_arm_failed()
+            try:
+                failure = self._wait(_first_failure_or_all(futures), self.p["rollout_timeout"], "execute", due)
+            except RolloutFailed as exc:  # a time-out: name the arms whose results did not come
+                late = " and ".join(arm for arm, f in futures.items() if not f.done())
+                raise RolloutFailed(f"{late} {exc}" if late else str(exc)) from None
             if failure:
                 raise RolloutFailed(failure)
         except RolloutFailed:
+            # One arm refused or aborted (typically at planning, before the start time) or did not answer: the
+            # other arm's goal is cancelled (it holds instead of executing its half alone), and the rollout only
+            # ends once the executors have let go of it, so that the next goal is not refused as "busy".
             _cancel_accepted(goals.values())
+            settle = time.monotonic() + min(self.p["service_timeout"], CANCEL_SETTLE)
+            while not all(f.done() for f in futures.values()) and time.monotonic() < settle:
+                time.sleep(0.01)
             raise
+        results = {arm: f.result() for arm, f in futures.items()}
         request = EvaluateRollout.Request(task=spec.name, left=results["left"].result.result, right=results["right"].result.result)
         reward = self._call(self.reward_client, request, "/reward_evaluator/evaluate").reward
         if not reward.success:
             raise RolloutFailed(f"not scored: {reward.message}")
         return reward
+
+
+def _first_failure_or_all(futures: dict) -> Future:
+    """A future done when one arm's result is a failure (its result: the reason) or all are in (result "")."""
+    combined = Future()
+    lock = threading.Lock()
+
+    def on_done(_future) -> None:
+        with lock:
+            if combined.done():
+                return
+            for arm, f in futures.items():
+                if f.done() and (f.exception() is not None or not f.result().result.result.success):
+                    why = f.exception() if f.exception() is not None else f.result().result.result.message
+                    combined.set_result(f"{arm} arm: {why}")
+                    return
+            if all(f.done() for f in futures.values()):
+                combined.set_result("")
+
+    for f in futures.values():
+        f.add_done_callback(on_done)
+    return combined
 
 
 def _cancel_accepted(goal_futures) -> None:

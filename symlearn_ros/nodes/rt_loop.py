@@ -15,12 +15,15 @@ Services, actions and parameters stay on the public node and its executor.
 from __future__ import annotations
 
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.subscription import Subscription
+from rosgraph_msgs.msg import Clock
+
+from symlearn_ros.nodes.common import time_to_sec
 
 
 class FastTake:
@@ -112,3 +115,46 @@ class RtLoopNode(Node):
         self.running = False
         self.thread.join(timeout=5.0)
         self.rt_node.destroy_node()
+
+
+class ClockFollower:
+    """Follows ``/clock`` on a hidden node, in a thread of its own.
+
+    A ``/clock`` subscription on a node spun by a ``MultiThreadedExecutor``
+    wakes the executor 100 times per sim second, and rclpy's executor overhead
+    then costs a quarter of a core (measured on the learner), CPU the lockstep
+    simulation needs. Here a thread blocks on the subscription alone
+    (:class:`FastTake`) and hands every time to ``on_time``.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The public node; the hidden node ``_<name>_clock`` shares its context
+        and namespace.
+    on_time : callable
+        Called with each sim time [s] (from the follower's thread).
+    """
+
+    def __init__(self, node: Node, on_time: Callable[[float], None]) -> None:
+        self._node = Node(f"_{node.get_name()}_clock", namespace=node.get_namespace(), context=node.context)
+        sub = self._node.create_subscription(Clock, "/clock", lambda _m: None, 10)
+        self._take = FastTake(self._node, [sub])
+        self._on_time = on_time
+        self._running = True
+        self._thread = threading.Thread(target=self._follow, name="clock", daemon=True)
+        self._thread.start()
+
+    def _follow(self) -> None:
+        try:
+            while self._running:
+                for _, msg in self._take.take(0.1):
+                    self._on_time(time_to_sec(msg.clock))
+        except Exception:  # noqa: BLE001 - a shutdown invalidates the context under the thread
+            if self._node.context.ok() and self._running:
+                raise
+
+    def close(self) -> None:
+        """Stop the thread (waiting up to 2 s) and destroy the hidden node."""
+        self._running = False
+        self._thread.join(timeout=2.0)
+        self._node.destroy_node()

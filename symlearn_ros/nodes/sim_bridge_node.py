@@ -124,6 +124,9 @@ class SimBridge(RtLoopNode):
         period = max(1, round(1.0 / (self.p["clock_rate"] * w.control_dt)))
         if self.steps % period == 0:
             self.pub_clock.publish(Clock(clock=stamp))
+        # The cloth is stepped to the state just published while the executors compute their commands.
+        with self.lock:
+            w.step_scene()
         if w.scene is not None:
             cam_period = max(1, round(1.0 / (self.p["camera_rate"] * w.control_dt)))
             if self.steps % cam_period == 0:
@@ -190,8 +193,7 @@ class SimBridge(RtLoopNode):
                 self.get_logger().warning(
                     f"no command from {', '.join(late)} within {self.p['command_timeout']} s: holding the last one, "
                     "not waiting for it until it sends again",
-                    throttle_duration_sec=5.0,
-                )
+                )  # not throttled: logged once per arm going late (at most every command_timeout), never per step
                 return
             got = [a or b for a, b in zip(got, self._take_commands(min(remaining, 0.1)))]
 
@@ -215,7 +217,7 @@ class SimBridge(RtLoopNode):
                 stale = [self.world.time - self.command_time[i] > self.p["watchdog_timeout"] for i in range(2)]
                 hold = self.world.hold_torques() if any(stale) else None
                 taus = [hold[i] if stale[i] else self.commands[i] for i in range(2)]
-                self.applied = list(self.world.step(taus[0], taus[1]))
+                self.applied = list(self.world.step_arms(taus[0], taus[1]))  # the scene: in _publish_state
             self.steps += 1
 
     # ------------------------------------------------------------ services
