@@ -36,8 +36,10 @@ demo: setup
 test: setup
 	$(BIN)/python -m pytest -q tests
 
+# Optional: the benchmarks that finish in minutes (bench_table2.py and bench_soak.py take longer; run them by hand).
 bench: setup
-	$(BIN)/python benchmarks/run_all.py
+	$(BIN)/python -m pip install --disable-pip-version-check -q -r benchmarks/requirements-bench.txt -c requirements.lock
+	for b in math robot towel table1 nodes; do PYTHONPATH=. $(BIN)/python benchmarks/bench_$$b.py || exit 1; done
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -83,14 +83,27 @@ def system(tmp_path_factory):
 
 
 
-def _restart(nodes, label: str, ready_line: str, client=None) -> None:
-    """Start ``label`` again and wait until its log says it is ready and the client has discovered it."""
-    before = nodes.log_tail(label, 100000).count(ready_line)
-    old = node_gids(client, *ROS_NAMES[label]) if client is not None else set()
-    nodes.restart(label)
-    wait_for(lambda: nodes.log_tail(label, 100000).count(ready_line) > before, 90, f"{label} to come back")
-    if client is not None:
-        wait_discovered(client, *ROS_NAMES[label], old)
+def _restart(nodes, label: str, ready_line: str, client=None, attempts: int = 2) -> None:
+    """Start ``label`` again and wait until its log says it is ready and the client has discovered it.
+
+    Seen once in a clean-clone CI run: a restarted executor logged "ready" but was never discovered (DDS), and
+    the rest of the module could not reach it. A restart that is not discovered in time is done once more,
+    as an operator would; a second failure fails the test.
+    """
+    for attempt in range(1, attempts + 1):
+        before = nodes.log_tail(label, 100000).count(ready_line)
+        old = node_gids(client, *ROS_NAMES[label]) if client is not None else set()
+        nodes.restart(label)
+        wait_for(lambda: nodes.log_tail(label, 100000).count(ready_line) > before, 90, f"{label} to come back")
+        if client is None:
+            return
+        try:
+            wait_discovered(client, *ROS_NAMES[label], old)
+            return
+        except AssertionError:
+            if attempt == attempts:
+                raise
+            nodes.kill(label)
 
 
 def _call(client, srv, name, request, attempts: int = 4):
@@ -342,7 +355,13 @@ def test_a_run_killed_at_random_moments_resumes_without_losing_or_repeating_upda
     script = tmp_path / "worker.py"
     script.write_text(WORKER)
     reference = tmp_path / "reference"
-    subprocess.run([sys.executable, str(script), str(reference)], check=True, env=env, capture_output=True, timeout=300)
+    proc = subprocess.Popen([sys.executable, str(script), str(reference)], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().startswith("resumed")
+    t0 = time.monotonic()
+    assert proc.wait(timeout=300) == 0, proc.stderr.read()
+    loop = time.monotonic() - t0  # the 30 updates' wall time: kills land inside it on a fast or a slow machine
+    proc.stdout.close()
+    proc.stderr.close()
     crashed = tmp_path / "crashed"
     rng = random.Random(11)
     kills, progress = 0, []
@@ -350,7 +369,7 @@ def test_a_run_killed_at_random_moments_resumes_without_losing_or_repeating_upda
         proc = subprocess.Popen([sys.executable, str(script), str(crashed)], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         first = proc.stdout.readline()  # "resumed N": imports done, the loop starts
         assert first.startswith("resumed"), first + proc.stderr.read()
-        time.sleep(rng.uniform(0.0, 0.25))
+        time.sleep(rng.uniform(0.0, 0.3 * loop))
         if proc.poll() is None:
             os.kill(proc.pid, signal.SIGKILL)
             kills += 1
