@@ -99,8 +99,8 @@ def run_node(factory: Callable[[], Node], name: str, doc: str, params: Sequence[
     try:
         node = factory()
         # Everything made so far (modules, the Pinocchio model, the node) is long-lived: keep it out of the
-        # garbage collector's full collections, which otherwise scan ~70k objects for 100-200 ms here and
-        # stall the lockstep control loop past its command time-out.
+        # garbage collector's full collections, which otherwise scan ~70k objects (116-220 ms measured here)
+        # while the control loop waits for the interpreter.
         gc.freeze()
         executor = MultiThreadedExecutor(num_threads=4)
         executor.add_node(node)

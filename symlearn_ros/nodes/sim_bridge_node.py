@@ -15,7 +15,8 @@ Modes (parameter ``mode``):
   ``command_timeout`` seconds (wall time) gets its last command held (logged)
   and is not waited for again until it sends (a dead or hung executor does not
   stall the clock and the other arm); an arm with no executor running is not
-  waited for.
+  waited for. A run is deterministic as long as no such hold happens (on a
+  loaded 2-core machine they happen now and then; each is logged).
 * ``realtime``: steps on a wall-clock timer and uses the newest commands.
 
 In both modes a watchdog holds the arms (gravity compensation plus damping,
