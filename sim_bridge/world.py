@@ -3,10 +3,11 @@
 :class:`SimWorld` owns the arm dynamics (:class:`~sim_bridge.dynamics.DualArmSim`),
 the optional towel scene with its roof camera
 (:class:`~sim_bridge.towel_scene.TowelScene`), the grippers and the scripted
-teacher. One :meth:`SimWorld.step` is one control period: the arm dynamics
-run ``substeps`` physics steps under the (zero-order-held) joint torques, and
-the cloth advances whenever a full cloth period has elapsed, its held corners
-following the grippers' forward kinematics. Time is a single monotonic sim
+teacher. One control period is :meth:`SimWorld.step_arms` (the arm dynamics
+run ``substeps`` physics steps under the (zero-order-held) joint torques) and
+then :meth:`SimWorld.step_scene` (the cloth advances whenever a full cloth
+period has elapsed, its held corners following the grippers' forward
+kinematics). Time is a single monotonic sim
 clock that resets never rewind (``/clock`` must not jump back).
 """
 
@@ -165,24 +166,16 @@ class SimWorld:
         brake = HOLD_DAMPING * self._home_inertia * self.arms.dq
         return g_left - brake[:7], g_right - brake[7:]
 
-    def step(self, tau_left: object, tau_right: object) -> tuple[np.ndarray, np.ndarray]:
-        """Advance one control period under effort commands (ignored while teaching): :meth:`step_arms`,
-        then :meth:`step_scene`.
+    def step_arms(self, tau_left: object, tau_right: object) -> tuple[np.ndarray, np.ndarray]:
+        """Advance the arms one control period under effort commands (ignored while teaching).
+
+        One control period is this, then :meth:`step_scene`. The towel follows the grippers and does not
+        push back, so the arms' new state is known (and can be published) before the cloth is stepped to it.
 
         Returns
         -------
         applied_left, applied_right : numpy.ndarray, shape (7,)
             Motor torques after saturation [N·m] (gravity compensation while teaching).
-        """
-        applied = self.step_arms(tau_left, tau_right)
-        self.step_scene()
-        return applied
-
-    def step_arms(self, tau_left: object, tau_right: object) -> tuple[np.ndarray, np.ndarray]:
-        """The arms' part of :meth:`step`; the scene is stepped by :meth:`step_scene` before the next one.
-
-        The towel follows the grippers and does not push back, so the arms' new state is known (and can
-        be published) before the cloth is stepped to it.
         """
         dt = self.control_dt / self.substeps
         if self._plan is not None:

@@ -34,7 +34,8 @@ def test_towel_fold_learning_over_dds_scores_from_the_camera(tmp_path):
     depth = frames[-1]
     assert depth.encoding == "32FC1" and infos and infos[-1].k[0] > 0 and infos[-1].width == depth.width
     d = np.frombuffer(depth.data, dtype=np.float32).reshape(depth.height, depth.width)
-    assert 1.0 < np.nanmedian(d) < 2.0 and np.isnan(d).any() is not None
+    assert 1.0 < np.nanmedian(d) < 2.0
+    assert np.isnan(d).any() and np.isfinite(d).mean() > 0.5  # NaN where invalid (off the table, dropouts), as REP 118 says
     state = json.loads((run_dir / "state.json").read_text())
     assert len(state["history"]) == 2
     for h in state["history"]:  # a failed rollout (e.g. exploration beyond a joint limit) is NaN and listed

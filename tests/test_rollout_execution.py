@@ -43,7 +43,7 @@ def test_both_arms_track_a_rollout_from_a_common_start(model):
     start = sim.time + 1.0
     for arm, path in (("left", left), ("right", right)):
         q, _ = sim.arm_state(arm)
-        execs[arm].start(path, 0.025, start, sim.time, q)
+        execs[arm].begin(execs[arm].plan(path, 0.025, start, sim.time, q))
         assert execs[arm].start_time == pytest.approx(start)
     _run(model, sim, execs, execs["left"].end_time + 0.01)
     for arm, path in (("left", left), ("right", right)):
@@ -72,20 +72,20 @@ def test_bad_rollouts_are_rejected_and_the_arm_keeps_holding(model):
     q = model.config("left").home
     left, _ = _paths()
     with pytest.raises(ValueError, match="future"):
-        ex.start(left, 0.025, 0.0, 0.0, q)
+        ex.begin(ex.plan(left, 0.025, 0.0, 0.0, q))
     far = left.copy()
     far[10] = [3.0, 0.0, 0.0]
     with pytest.raises(ValueError, match="point 10 .* outside the configured workspace"):
-        ex.start(far, 0.025, 2.0, 0.0, q)
+        ex.begin(ex.plan(far, 0.025, 2.0, 0.0, q))
     with pytest.raises(ValueError, match="too fast"):
-        ex.start(left + [0.0, 0.0, 0.25], 0.025, 0.2, 0.0, q)
+        ex.begin(ex.plan(left + [0.0, 0.0, 0.25], 0.025, 0.2, 0.0, q))
     fast = left.copy()
     with pytest.raises(ValueError, match="limit"):
-        ex.start(fast, 0.0005, 1.0, 0.0, q)  # the whole path in 60 ms
+        ex.begin(ex.plan(fast, 0.0005, 1.0, 0.0, q))  # the whole path in 60 ms
     nan = left.copy()
     nan[3, 1] = np.nan
     with pytest.raises(ValueError, match="NaN"):
-        ex.start(nan, 0.025, 1.0, 0.0, q)
+        ex.begin(ex.plan(nan, 0.025, 1.0, 0.0, q))
     assert not ex.active
 
 
@@ -94,7 +94,7 @@ def test_a_reset_during_a_rollout_aborts_it_and_the_arm_holds_where_it_was_put(m
     ex = ArmRolloutExecutor(model, "left")
     left, _ = _paths()
     q, _ = sim.arm_state("left")
-    ex.start(left, 0.025, 1.0, 0.0, q)
+    ex.begin(ex.plan(left, 0.025, 1.0, 0.0, q))
     t = 0.0
     while t < 1.5:  # into the tracking phase
         q, dq = sim.arm_state("left")

@@ -98,7 +98,7 @@ def test_fit_rectangle_measures_sides_in_metres_and_ratio_one_for_a_rectangle():
     pixel = Z_TOWEL / K[0, 0]  # footprint of one pixel [m]
     assert fit.a == pytest.approx(A_REF, abs=2 * pixel)
     assert fit.b == pytest.approx(B_REF, abs=2 * pixel)
-    assert 1.0 <= fit.ratio < 1.035
+    assert fit.ratio == pytest.approx(1.0, abs=0.035)  # only the rotated rectangle's staircase outline
     assert fit.depth == pytest.approx(Z_TOWEL)
 
 

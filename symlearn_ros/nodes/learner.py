@@ -453,7 +453,7 @@ class Learner(Node):
             _cancel_accepted(goals.values())
             settle = time.monotonic() + min(self.p["service_timeout"], CANCEL_SETTLE)
             while not all(f.done() for f in futures.values()) and time.monotonic() < settle:
-                time.sleep(0.01)
+                time.sleep(POLL)
             raise
         results = {arm: f.result() for arm, f in futures.items()}
         request = EvaluateRollout.Request(task=spec.name, left=results["left"].result.result, right=results["right"].result.result)

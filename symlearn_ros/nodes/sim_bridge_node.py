@@ -119,13 +119,17 @@ class SimBridge(RtLoopNode):
 
     # ------------------------------------------------------------------ loop
     def _publish_state(self) -> None:
+        """Joint states (and, at their rates, /clock and the Kinect images) of the current step.
+
+        The cloth is stepped to the arms' state right after it is published, while the executors compute
+        their commands, and before the images of that step are rendered.
+        """
         w = self.world
         stamp = sec_to_time(w.time)
         self.pub_joints.publish(self.state_codec.encode(stamp.sec, stamp.nanosec, w.arms.q, w.arms.dq, np.concatenate(self.applied)))
         period = max(1, round(1.0 / (self.p["clock_rate"] * w.control_dt)))
         if self.steps % period == 0:
             self.pub_clock.publish(Clock(clock=stamp))
-        # The cloth is stepped to the state just published while the executors compute their commands.
         with self.lock:
             w.step_scene()
         if w.scene is not None:
@@ -218,7 +222,7 @@ class SimBridge(RtLoopNode):
                 stale = [self.world.time - self.command_time[i] > self.p["watchdog_timeout"] for i in range(2)]
                 hold = self.world.hold_torques() if any(stale) else None
                 taus = [hold[i] if stale[i] else self.commands[i] for i in range(2)]
-                self.applied = list(self.world.step_arms(taus[0], taus[1]))  # the scene: in _publish_state
+                self.applied = list(self.world.step_arms(taus[0], taus[1]))  # the cloth: in _publish_state
             self.steps += 1
 
     # ------------------------------------------------------------ services

@@ -154,19 +154,6 @@ class ArmRolloutExecutor:
         return self._track is not None and len(self._recorded) >= self._sample_times.size
 
     # ----------------------------------------------------------------- plan
-    def start(
-        self,
-        positions: object,
-        dt: float,
-        start_time: float,
-        now: float,
-        q_now: object,
-        rotation: object | None = None,
-        dq_now: object | None = None,
-    ) -> None:
-        """Plan a rollout and begin it (:meth:`plan` then :meth:`begin`); arguments as :meth:`plan`."""
-        self.begin(self.plan(positions, dt, start_time, now, q_now, rotation, dq_now))
-
     def begin(self, plan: "RolloutPlan") -> None:
         """Switch to a planned rollout (cheap: the control loop may hold a lock around it)."""
         self._approach, self._track, self._stop = plan.approach, plan.track, plan.stop
