@@ -73,7 +73,7 @@ def run_relay(args: argparse.Namespace) -> int:
     from std_msgs.msg import Float64MultiArray
     from symlearn_msgs.srv import EvaluateRollout
 
-    from symlearn_ros.nodes.common import CONTROL_QOS
+    from symlearn_ros.nodes.common import CONTROL_QOS, CONTROL_SUB_QOS
     from symlearn_ros.nodes.rt_loop import FastTake
 
     rclpy.init()
@@ -111,7 +111,7 @@ def run_relay(args: argparse.Namespace) -> int:
     node.create_service(EvaluateRollout, RELAY_EVALUATE, on_evaluate, callback_group=group)
     # Control path: lean take/publish of raw bytes on a hidden node (see symlearn_ros.nodes.rt_loop).
     rt = Node("_soak_relay_rt", context=node.context)
-    sub = rt.create_subscription(Float64MultiArray, RELAY_LEFT_CMD, lambda _m: None, CONTROL_QOS, raw=True)
+    sub = rt.create_subscription(Float64MultiArray, RELAY_LEFT_CMD, lambda _m: None, CONTROL_SUB_QOS, raw=True)
     pub = rt.create_publisher(Float64MultiArray, "/left_effort_controller/commands", CONTROL_QOS)
     fast = FastTake(rt, [sub])
     running = [True]

@@ -333,6 +333,7 @@ WORKER = textwrap.dedent(
         if run.next_index % 4 == 1:
             rewards[1] = np.nan  # a failed rollout now and then
         run.complete(proposal, rewards)
+        print("update", run.next_index, flush=True)
     print("done", flush=True)
     """
 )
@@ -362,6 +363,7 @@ def test_a_run_killed_at_random_moments_resumes_without_losing_or_repeating_upda
     loop = time.monotonic() - t0  # the 30 updates' wall time: kills land inside it on a fast or a slow machine
     proc.stdout.close()
     proc.stderr.close()
+    per_update = loop / 30  # kills land inside an update (mid-proposal, mid-checkpoint) on a fast or a slow machine
     crashed = tmp_path / "crashed"
     rng = random.Random(11)
     kills, progress = 0, []
@@ -369,11 +371,14 @@ def test_a_run_killed_at_random_moments_resumes_without_losing_or_repeating_upda
         proc = subprocess.Popen([sys.executable, str(script), str(crashed)], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         first = proc.stdout.readline()  # "resumed N": imports done, the loop starts
         assert first.startswith("resumed"), first + proc.stderr.read()
-        time.sleep(rng.uniform(0.0, 0.3 * loop))
-        if proc.poll() is None:
+        remaining = 31 - int(first.split()[1])
+        if remaining > 2:  # kill after a random number of completed updates, at a random moment of the next one
+            for _ in range(rng.randint(0, min(6, remaining - 3))):
+                assert proc.stdout.readline().startswith("update"), proc.stderr.read()
+            time.sleep(rng.uniform(0.0, per_update))
             os.kill(proc.pid, signal.SIGKILL)
-            kills += 1
-        proc.wait(timeout=30)
+        proc.wait(timeout=120)
+        kills += proc.returncode == -signal.SIGKILL and "done" not in proc.stdout.read()
         proc.stdout.close()
         proc.stderr.close()
         progress.append(_check_consistent(crashed))

@@ -236,7 +236,11 @@ def run_job(config: Config, key: str, method: str) -> JobResult:
 
 
 def run_study(config: Config, workers: int = 2, progress: bool = True) -> list[JobResult]:
-    """Run every job of the study on ``workers`` processes (1: in this process).
+    """Run every job of the study on ``workers`` spawned processes.
+
+    Every job runs in a worker with one BLAS thread, also when ``workers`` is 1: a multi-threaded BLAS
+    rounds some products differently (measured here: 1e-15 relative differences that REPS then carries),
+    so results computed in the caller's process would depend on its thread settings.
 
     Returns
     -------
@@ -246,16 +250,7 @@ def run_study(config: Config, workers: int = 2, progress: bool = True) -> list[J
     n_workers = positive_int(workers, "workers")
     jobs = config.jobs()
     bar = study.progress_bar(len(jobs) * config.updates, "table1", "upd", progress)
-    if n_workers == 1:
-        _init_worker(None)
-        results = []
-        for key, method in jobs:
-            results.append(run_job(config, key, method))
-            bar.update(config.updates)
-        bar.close()
-        return results
     messages: "mp.Queue[int]" = mp.get_context("spawn").Queue()
-    # One BLAS thread per worker: the workers already use the cores.
     with study.one_blas_thread(), study.process_pool(min(n_workers, len(jobs)), _init_worker, (messages,)) as pool:
         futures = [pool.submit(run_job, config, key, method) for key, method in jobs]
         while not all(f.done() for f in futures):

@@ -31,7 +31,7 @@ from std_msgs.msg import Bool, Float64MultiArray
 from symlearn_msgs.action import ExecuteRollout
 
 from symlearn_ros.nodes.cdr import Float64ArrayCodec, JointStateCodec
-from symlearn_ros.nodes.common import CONTROL_QOS, Param, declare_parameters, points_to_array, run_node, time_to_sec
+from symlearn_ros.nodes.common import CONTROL_QOS, CONTROL_SUB_QOS, Param, declare_parameters, points_to_array, run_node, time_to_sec
 from symlearn_ros.nodes.rt_loop import FastTake, RtLoopNode
 from symlearn_ros.robot.model import ARMS, DualArmModel, find_robot_dir
 from symlearn_ros.robot.rollout_execution import ArmRolloutExecutor
@@ -82,7 +82,7 @@ class ArmExecutor(RtLoopNode):
         )
         # Control path on a hidden node that no executor spins (see rt_loop).
         self._create_rt_node()
-        self.sub_state = self.rt_node.create_subscription(JointState, "/joint_states", lambda _m: None, CONTROL_QOS, raw=True)
+        self.sub_state = self.rt_node.create_subscription(JointState, "/joint_states", lambda _m: None, CONTROL_SUB_QOS, raw=True)
         self.state_codec = JointStateCodec(self.model.joint_names)
         self.effort_codec = Float64ArrayCodec(7)
         self.pub_effort = self.rt_node.create_publisher(Float64MultiArray, f"/{arm}_effort_controller/commands", CONTROL_QOS)

@@ -27,8 +27,14 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 
-#: Control path (joint states, effort commands): reliable, ordered, small queue.
+#: Control path publishers (joint states, effort commands): reliable, as ros2_control's
+#: joint_state_broadcaster and forward command controllers expect, with a small queue.
 CONTROL_QOS = QoSProfile(depth=20, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+#: Control path subscriptions: best effort, which matches reliable and best-effort publishers alike.
+#: In lockstep a lost sample is not repaired before the next one anyway (the sim waits for the
+#: command its state asks for), and the reader then acknowledges nothing: ~30% less CPU per sample
+#: (93 -> 64 us per round trip in a ping-pong here; lockstep RTF 2.60 -> 2.85, 5 paired runs).
+CONTROL_SUB_QOS = QoSProfile(depth=20, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
 #: Latched topics (robot description, demo markers): late joiners get the last message.
 LATCHED_QOS = QoSProfile(
     depth=1,

@@ -32,8 +32,11 @@ import time
 from pathlib import Path
 
 import numpy as np
+import rclpy
 from rclpy.action import ActionServer, CancelResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.context import Context
+from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Bool, Float64MultiArray, String
@@ -42,7 +45,7 @@ from symlearn_msgs.srv import ResetSim
 
 from sim_bridge.world import SimWorld
 from symlearn_ros.nodes.cdr import Float64ArrayCodec, JointStateCodec
-from symlearn_ros.nodes.common import CONTROL_QOS, IMAGE_QOS, LATCHED_QOS, Param, declare_parameters, run_node, sec_to_time
+from symlearn_ros.nodes.common import CONTROL_QOS, CONTROL_SUB_QOS, IMAGE_QOS, LATCHED_QOS, Param, declare_parameters, run_node, sec_to_time
 from symlearn_ros.nodes.rt_loop import FastTake, RtLoopNode
 from symlearn_ros.robot.model import ARMS, DualArmModel, find_robot_dir
 
@@ -81,10 +84,18 @@ class SimBridge(RtLoopNode):
         self.pub_clock = self.create_publisher(Clock, "/clock", CONTROL_QOS)
         self.pub_description = self.create_publisher(String, "/robot_description", LATCHED_QOS)
         self.pub_description.publish(String(data=(Path(robot_dir) / "baxter_dual_arm.urdf").read_text()))
-        self.pub_color = self.create_publisher(Image, "/camera/color/image_raw", IMAGE_QOS)
-        self.pub_depth = self.create_publisher(Image, "/camera/depth/image_raw", IMAGE_QOS)
-        self.pub_color_info = self.create_publisher(CameraInfo, "/camera/color/camera_info", IMAGE_QOS)
-        self.pub_depth_info = self.create_publisher(CameraInfo, "/camera/depth/camera_info", IMAGE_QOS)
+        # The Kinect, like a real one's driver, is a node of its own, on a DDS participant of its own: the
+        # megabyte images then fill their own shared-memory segment, not the one /joint_states goes through.
+        # Sharing it, a joint state published right after an image was now and then lost and only repaired
+        # with the next one, after the lockstep had waited command_timeout (14 holds in 120 s of towel scene).
+        self.camera_context = Context()
+        rclpy.init(context=self.camera_context, domain_id=self.context.get_domain_id())
+        self.camera_node = Node("sim_camera", namespace=self.get_namespace(), context=self.camera_context)
+        cam = self.camera_node
+        self.pub_color = cam.create_publisher(Image, "/camera/color/image_raw", IMAGE_QOS)
+        self.pub_depth = cam.create_publisher(Image, "/camera/depth/image_raw", IMAGE_QOS)
+        self.pub_color_info = cam.create_publisher(CameraInfo, "/camera/color/camera_info", IMAGE_QOS)
+        self.pub_depth_info = cam.create_publisher(CameraInfo, "/camera/depth/camera_info", IMAGE_QOS)
         for arm in ARMS:
             self.create_subscription(Bool, f"/{arm}/gripper_command", lambda m, a=arm: self._on_gripper(a, m), 10, callback_group=self.group)
         self.create_service(ResetSim, "~/reset", self._on_reset, callback_group=self.group)
@@ -100,7 +111,7 @@ class SimBridge(RtLoopNode):
         # The control path lives on a hidden node that no executor spins (see rt_loop).
         self._create_rt_node()
         self.cmd_subs = [
-            self.rt_node.create_subscription(Float64MultiArray, f"/{arm}_effort_controller/commands", lambda _m: None, CONTROL_QOS, raw=True)
+            self.rt_node.create_subscription(Float64MultiArray, f"/{arm}_effort_controller/commands", lambda _m: None, CONTROL_SUB_QOS, raw=True)
             for arm in ARMS
         ]
         self.effort_codec = Float64ArrayCodec(7)
@@ -276,6 +287,8 @@ class SimBridge(RtLoopNode):
         """Stop the simulation thread and the demonstration action server."""
         super().close()
         self._demo_server.destroy()
+        self.camera_node.destroy_node()
+        self.camera_context.try_shutdown()
 
 
 def main(argv: list[str] | None = None) -> int:
