@@ -5,7 +5,8 @@ Run: ``PYTHONPATH=. .venv/bin/python benchmarks/bench_nodes.py [--updates 8 --ro
 
 Prints
 1. the lockstep real-time factor of sim_bridge + both arm executors at the
-   500 Hz control rate, and the CPU time per control step of each process;
+   500 Hz control rate, the CPU time per control step of each process and the
+   lockstep holds, with the arms alone and in the towel scene;
 2. for typical ProMP rollouts of ``path_plane`` (sampled like the learner
    samples them): the wall and sim time of a rollout (IK + approach +
    execution + reward), the end-effector tracking RMS / max error per arm;
@@ -36,19 +37,36 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def lockstep_speed(system: NodeSystem, client, seconds: float = 6.0, control_rate: float = 500.0) -> None:
-    """Real-time factor and CPU per control step while the arms hold."""
+def holds(system: NodeSystem) -> int:
+    """Lockstep holds (an arm's command missed ``command_timeout``) the sim bridge has logged so far."""
+    return Path(system.nodes["sim_bridge"].log_path).read_text(errors="replace").count("holding the last one")
+
+
+def lockstep_speed(system: NodeSystem, client, label: str, seconds: float = 6.0, control_rate: float = 500.0, target: str = "") -> None:
+    """Real-time factor, CPU per control step and holds while the arms hold still."""
     client.sim_time(60)
     time.sleep(2.0)
     labels = ["sim_bridge", "left_arm_executor", "right_arm_executor"]
     c0 = {k: cpu_seconds(system.nodes[k].pid) for k in labels}
-    t0, w0 = client.sim_time(), time.monotonic()
+    h0, t0, w0 = holds(system), client.sim_time(), time.monotonic()
     time.sleep(seconds)
     t1, w1 = client.sim_time(), time.monotonic()
     steps = (t1 - t0) * control_rate
-    print(f"lockstep, both arms at {control_rate:.0f} Hz: real-time factor {(t1 - t0) / (w1 - w0):.2f} ({steps / (w1 - w0):.0f} control steps/s; target >= 2)")
+    print(
+        f"lockstep, {label}, both arms at {control_rate:.0f} Hz: real-time factor {(t1 - t0) / (w1 - w0):.2f} "
+        f"({steps / (w1 - w0):.0f} control steps/s{target}), {holds(system) - h0} holds in {w1 - w0:.0f} s"
+    )
     for k in labels:
         print(f"  {k:20s} {(cpu_seconds(system.nodes[k].pid) - c0[k]) / steps * 1e6:6.0f} us CPU per control step")
+
+
+def reset_scene(client, task: str) -> None:
+    """Reset the sim to ``task``'s default start (``"towel_fold"``: cloth stepped, Kinect images published)."""
+    from symlearn_msgs.srv import ResetSim
+
+    reset = client.call(ResetSim, "/sim_bridge/reset", ResetSim.Request(task=task), 30.0)
+    if not reset.success:
+        raise RuntimeError(reset.message)
 
 
 def rollouts(client, n: int, seed: int) -> None:
@@ -143,6 +161,7 @@ def main() -> int:
     parser.add_argument("--updates", type=int, default=8, help="updates of the learning comparison (0 skips it)")
     parser.add_argument("--rollouts", type=int, default=6, help="rollouts per update of the learning comparison")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--towel-seconds", type=float, default=30.0, help="lockstep measurement in the towel scene (0 skips it)")
     parser.add_argument("--out", default="benchmarks/out", help="folder of the comparison plot")
     args = parser.parse_args()
     domain = pick_domain_id()
@@ -157,7 +176,11 @@ def main() -> int:
         system.start()
         try:
             with RosClient("bench_nodes") as client:
-                lockstep_speed(system, client)
+                lockstep_speed(system, client, "arms only", target="; target >= 2")
+                if args.towel_seconds > 0:
+                    reset_scene(client, "towel_fold")
+                    lockstep_speed(system, client, "towel scene (cloth + Kinect at 5 Hz)", args.towel_seconds)
+                    reset_scene(client, "")
                 rollouts(client, args.rollouts_only, args.seed)
                 if args.updates > 0:
                     record_demos(client, "path_plane", 5, seed=args.seed, log=lambda _m: None)

@@ -30,6 +30,9 @@ def test_towel_fold_learning_over_dds_scores_from_the_camera(tmp_path):
         assert final.state == LearningProgress.STATE_COMPLETED, final.message
         run_dir = Path(client.call(LearningStatus, "/learner/status", LearningStatus.Request(run_id=response.run_id)).run_dir)
         assert system.dead() == []
+        # The Kinect publishes from its own node (own DDS participant), the joint states from the sim bridge.
+        assert {i.node_name for i in client.node.get_publishers_info_by_topic("/camera/depth/image_raw")} == {"sim_camera"}
+        assert {i.node_name for i in client.node.get_publishers_info_by_topic("/joint_states")} == {"sim_bridge"}
     # REP 118 depth in metres with a consistent pinhole CameraInfo.
     depth = frames[-1]
     assert depth.encoding == "32FC1" and infos and infos[-1].k[0] > 0 and infos[-1].width == depth.width

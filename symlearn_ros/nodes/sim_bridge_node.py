@@ -4,8 +4,9 @@ Integrates both arms with Pinocchio forward dynamics under effort commands
 (ros2_control forward-command convention: ``std_msgs/Float64MultiArray`` of 7
 torques on ``/left_effort_controller/commands`` and
 ``/right_effort_controller/commands``), holds the towel and renders the roof
-Kinect; publishes ``/joint_states``, ``/clock``, ``/robot_description`` and the
-camera topics.
+Kinect; publishes ``/joint_states``, ``/clock`` and ``/robot_description``; the
+camera topics come from the node ``sim_camera`` in the same process (on a DDS
+participant of its own, see ``__init__``).
 
 Modes (parameter ``mode``):
 
@@ -15,8 +16,9 @@ Modes (parameter ``mode``):
   ``command_timeout`` seconds (wall time) gets its last command held (logged)
   and is not waited for again until it sends (a dead or hung executor does not
   stall the clock and the other arm); an arm with no executor running is not
-  waited for. A run is deterministic as long as no such hold happens (on a
-  loaded 2-core machine they happen now and then; each is logged).
+  waited for. A run is deterministic as long as no such hold happens (a
+  hold needs a lost sample or a process stalled for ``command_timeout``;
+  each is logged).
 * ``realtime``: steps on a wall-clock timer and uses the newest commands.
 
 In both modes a watchdog holds the arms (gravity compensation plus damping,
