@@ -51,6 +51,13 @@ def pick_domain_id(rng: random.Random | None = None) -> int:
 
 
 def _format_param(value: Any) -> str:
+    """``value`` as the YAML rcl parses after ``-p name:=``.
+
+    Strings are quoted (JSON is YAML): unquoted, ``""`` is no value at all (rcl refuses to start) and
+    ``"true"`` or ``"1"`` would arrive as a bool or an int.
+    """
+    if isinstance(value, str):
+        return json.dumps(value)
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, (list, tuple)):

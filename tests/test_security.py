@@ -241,3 +241,24 @@ def test_node_processes_stay_on_a_private_domain_and_localhost(monkeypatch, tmp_
     domains = {pick_domain_id() for _ in range(200)}
     assert 0 not in domains and min(domains) >= 140 and max(domains) <= 199
     assert node_command("m", "left", {"x": 1})[-4:] == ["-r", "__ns:=/left", "-p", "x:=1"]
+
+
+def test_node_parameters_reach_the_node_as_given(tmp_path):
+    """The launcher's ``-p`` overrides parse back, in rcl, to the value and type passed (an empty string
+    once made rcl refuse to start the node; "true" would have become a bool)."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.node import Node
+
+    values = {"empty": "", "word": "true", "number_text": "1.5", "path": str(tmp_path / "a b"), "quote": 'it\'s "q"',
+              "flag": True, "count": 3, "rate": 2.5, "names": ["left", "right"]}
+    args = node_command("m", "", values)[3:]  # from --ros-args on
+    context = Context()
+    rclpy.init(args=["m", *args], context=context, domain_id=pick_domain_id())
+    try:
+        node = Node("param_check", context=context)
+        got = {k: node.declare_parameter(k, type(v)() if not isinstance(v, list) else ["x"]).value for k, v in values.items()}
+        node.destroy_node()
+    finally:
+        context.try_shutdown()
+    assert got == values
