@@ -220,23 +220,25 @@ def test_arm_executor_refuses_bad_rollouts_with_the_reason(system):
     outside = path.copy()
     outside[10] = [1.6, 0.2, 0.0]
     fast = np.linspace([0.55, 0.25, -0.1], [0.9, 0.1, 0.3], 5)
-    cases = [
-        (lambda: _goal(path[:1], start=soon()), "2 to"),
-        (lambda: _goal(np.zeros((0, 3)), start=soon()), "2 to"),
-        (lambda: _goal(np.tile(path[:1], (10001, 1)), start=soon()), "2 to"),
-        (lambda: _goal(nan_path, start=soon()), "NaN"),
-        (lambda: _goal(outside, start=soon()), "outside the configured workspace"),
-        (lambda: _goal(path, dt=0.0, start=soon()), "dt"),
-        (lambda: _goal(path, dt=-0.04, start=soon()), "dt"),
-        (lambda: _goal(path, dt=NAN, start=soon()), "dt"),
-        (lambda: _goal(path, start=sec_to_time(0.0)), "future"),
-        (lambda: _goal(path, start=soon(), quat=[0.0, 0.0, 0.0, 0.0]), "unit quaternion"),
-        (lambda: _goal(path, start=soon(), quat=[NAN, 0.0, 0.0, 1.0]), "unit quaternion"),
-        (lambda: _goal(fast, dt=0.01, start=soon()), "above its limit"),
+    refused, too_soon = RolloutResult.FAILURE_PATH, RolloutResult.FAILURE_START_TOO_SOON
+    cases = [  # (goal, reason in the message, failure kind: the path refused for good, or a start too soon)
+        (lambda: _goal(path[:1], start=soon()), "2 to", refused),
+        (lambda: _goal(np.zeros((0, 3)), start=soon()), "2 to", refused),
+        (lambda: _goal(np.tile(path[:1], (10001, 1)), start=soon()), "2 to", refused),
+        (lambda: _goal(nan_path, start=soon()), "NaN", refused),
+        (lambda: _goal(outside, start=soon()), "outside the configured workspace", refused),
+        (lambda: _goal(path, dt=0.0, start=soon()), "dt", refused),
+        (lambda: _goal(path, dt=-0.04, start=soon()), "dt", refused),
+        (lambda: _goal(path, dt=NAN, start=soon()), "dt", refused),
+        (lambda: _goal(path, start=sec_to_time(0.0)), "future", too_soon),
+        (lambda: _goal(path, start=soon(), quat=[0.0, 0.0, 0.0, 0.0]), "unit quaternion", refused),
+        (lambda: _goal(path, start=soon(), quat=[NAN, 0.0, 0.0, 1.0]), "unit quaternion", refused),
+        (lambda: _goal(fast, dt=0.01, start=soon()), "above its limit", refused),
     ]
-    for make, reason in cases:
+    for make, reason, kind in cases:
         status, result = client.send_goal(ExecuteRollout, "/left/arm_executor/execute_rollout", make(), timeout=60)
         assert not result.result.success and reason in result.result.message, (reason, result.result.message)
+        assert result.result.failure == kind, (reason, result.result.failure)
     with pytest.raises(RosError, match="rejected"):
         client.send_goal(ExecuteRollout, "/left/arm_executor/execute_rollout", _goal(path, start=soon(), arm="right"), timeout=60)
     assert nodes.dead() == []
@@ -267,7 +269,9 @@ def test_concurrent_goals_to_one_executor_do_not_break_it(system):
     assert len(succeeded) == 1, outcomes
     assert len(succeeded[0].executed_positions) == 300 and succeeded[0].rms_tracking_error < 0.01
     for other in (o for o in outcomes if o is not succeeded[0]):  # refused at the door, or aborted once accepted
-        assert isinstance(other, RosError) or "another rollout is being planned or executed" in other.message, other
+        assert isinstance(other, RosError) or (
+            "another rollout is being planned or executed" in other.message and other.failure == RolloutResult.FAILURE_BUSY
+        ), other
     assert nodes.dead() == []
 
 

@@ -468,22 +468,24 @@ def test_a_run_killed_after_its_last_update_gets_its_final_rollout_and_report_on
 
 
 @pytest.mark.parametrize(
-    "message, attempts",
+    "message, kind, attempts",
     [
-        ("right arm: reference acceleration of joint right_s1 reaches 11.464 rad/s^2 at t = 59.5 s, above its limit 4.000 rad/s^2", 1),
-        ("left arm: point 58 [0.597, -0.094, -0.206] m is outside the configured workspace", 1),
-        ("left arm: IK failed at trajectory point 12: 3.1 mm from the target", 1),
-        ("left execute: no answer within 90 s", 2),
-        ("right execute: no result 2.0 s (sim time) after the rollout's end", 2),
-        ("right arm: approach to the first point is too fast for a start in 1.00 s: reference velocity above its limit", 2),
+        ("right arm: reference acceleration of joint right_s1 reaches 11.464 rad/s^2 at t = 59.5 s, above its limit 4.000 rad/s^2", "PATH", 1),
+        ("left arm: IK failed at trajectory point 12: 3.1 mm from the target", "PATH", 1),
+        ("left execute: no answer within 90 s", "TRANSIENT", 2),
+        ("right execute: no result 2.0 s (sim time) after the rollout's end", "TRANSIENT", 2),
+        ("right arm: approach to the first point is too fast for a start in 1.00 s: reference velocity above its limit", "START_TOO_SOON", 2),
     ],
 )
-def test_a_path_refused_for_good_is_not_tried_again_but_a_lost_answer_is(tmp_path, message, attempts):
-    """The retry policy: an executor's refusal of the path itself (limits, workspace, IK) would only repeat, so
-    the rollout is failed at once; time-outs and a too-fast approach (tried again, twice as slow) are retried."""
+def test_a_path_refused_for_good_is_not_tried_again_but_a_lost_answer_is(tmp_path, message, kind, attempts):
+    """The retry policy, by the executor's RolloutResult.failure: a refusal of the path itself (limits,
+    workspace, IK) would only repeat, so the rollout is failed at once; time-outs and a start too soon
+    (tried again with twice the approach time) are retried."""
     from types import SimpleNamespace
 
     import rclpy
+
+    from symlearn_msgs.msg import RolloutResult
 
     from symlearn_ros.nodes.learner import Learner, RolloutFailed
 
@@ -494,14 +496,14 @@ def test_a_path_refused_for_good_is_not_tried_again_but_a_lost_answer_is(tmp_pat
 
         def failing_rollout(_run, _rollout_id, _left, _right, approach):
             approaches.append(approach)
-            raise RolloutFailed(message)
+            raise RolloutFailed(message, getattr(RolloutResult, f"FAILURE_{kind}"))
 
         learner._rollout = failing_rollout
         try:
             run = SimpleNamespace(spec=SimpleNamespace(scene="", duration=6.0))
             assert learner._rollout_with_retry(run, "r-i0000-r000", np.zeros((100, 3)), np.zeros((100, 3))) is None
             assert len(approaches) == attempts
-            assert approaches == ([2.0, 4.0] if "too fast" in message else [2.0] * attempts)
+            assert approaches == ([2.0, 4.0] if kind == "START_TOO_SOON" else [2.0] * attempts)
         finally:
             learner.destroy_node()
     finally:

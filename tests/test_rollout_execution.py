@@ -5,7 +5,7 @@ import pytest
 
 from sim_bridge.dynamics import DualArmSim
 from symlearn_ros.robot.model import DualArmModel
-from symlearn_ros.robot.rollout_execution import ArmRolloutExecutor
+from symlearn_ros.robot.rollout_execution import ArmRolloutExecutor, StartTooSoon
 
 DT_CONTROL = 0.002
 
@@ -71,17 +71,18 @@ def test_bad_rollouts_are_rejected_and_the_arm_keeps_holding(model):
     ex = ArmRolloutExecutor(model, "left")
     q = model.config("left").home
     left, _ = _paths()
-    with pytest.raises(ValueError, match="future"):
+    with pytest.raises(StartTooSoon, match="future"):  # a later start may work: its own kind
         ex.begin(ex.plan(left, 0.025, 0.0, 0.0, q))
     far = left.copy()
     far[10] = [3.0, 0.0, 0.0]
     with pytest.raises(ValueError, match="point 10 .* outside the configured workspace"):
         ex.begin(ex.plan(far, 0.025, 2.0, 0.0, q))
-    with pytest.raises(ValueError, match="too fast"):
+    with pytest.raises(StartTooSoon, match="too fast"):
         ex.begin(ex.plan(left + [0.0, 0.0, 0.25], 0.025, 0.2, 0.0, q))
     fast = left.copy()
-    with pytest.raises(ValueError, match="limit"):
+    with pytest.raises(ValueError, match="limit") as refused:
         ex.begin(ex.plan(fast, 0.0005, 1.0, 0.0, q))  # the whole path in 60 ms
+    assert not isinstance(refused.value, StartTooSoon)  # the path itself: refused for good
     nan = left.copy()
     nan[3, 1] = np.nan
     with pytest.raises(ValueError, match="NaN"):

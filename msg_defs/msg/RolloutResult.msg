@@ -5,6 +5,18 @@ string arm
 bool success
 # Human-readable reason when success is false (unreachable point, limit, timeout, cancel).
 string message
+# What kind of failure it was, for a client's retry policy (FAILURE_NONE when success is true).
+# The path is refused for good (unreachable point, outside the workspace, above a joint limit,
+# malformed): the same rollout would be refused again.
+uint8 FAILURE_PATH=1
+# The start time leaves too little time to reach the first point: a later start may succeed.
+uint8 FAILURE_START_TOO_SOON=2
+# Another rollout is being planned or executed: it may succeed once that one has ended.
+uint8 FAILURE_BUSY=3
+# Lost joint states, a cancel or a time-out: the same rollout may succeed when sent again.
+uint8 FAILURE_TRANSIENT=4
+uint8 FAILURE_NONE=0
+uint8 failure
 # Sim time at which the commanded trajectory started (the rollout's common start time).
 builtin_interfaces/Time start_time
 # Sampling period of the arrays below [s].

@@ -29,12 +29,13 @@ from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray
 from symlearn_msgs.action import ExecuteRollout
+from symlearn_msgs.msg import RolloutResult
 
 from symlearn_ros.nodes.cdr import Float64ArrayCodec, JointStateCodec
 from symlearn_ros.nodes.common import CONTROL_QOS, CONTROL_SUB_QOS, Param, declare_parameters, points_to_array, run_node, time_to_sec
 from symlearn_ros.nodes.rt_loop import FastTake, RtLoopNode
 from symlearn_ros.robot.model import ARMS, DualArmModel, find_robot_dir
-from symlearn_ros.robot.rollout_execution import ArmRolloutExecutor
+from symlearn_ros.robot.rollout_execution import ArmRolloutExecutor, StartTooSoon
 
 PARAMS = [
     Param("arm", "", "left or right (default: the node's namespace)"),
@@ -137,9 +138,11 @@ class ArmExecutor(RtLoopNode):
             return GoalResponse.REJECT
         return GoalResponse.ACCEPT
 
-    def _fail(self, goal_handle, result: ExecuteRollout.Result, message: str) -> ExecuteRollout.Result:
+    def _fail(self, goal_handle, result: ExecuteRollout.Result, message: str, failure: int) -> ExecuteRollout.Result:
+        """Abort the goal with ``message`` and the ``RolloutResult.FAILURE_*`` kind ``failure``."""
         result.result.success = False
         result.result.message = message
+        result.result.failure = failure
         self.get_logger().warning(f"rollout {result.result.rollout_id!r}: {message}")
         goal_handle.abort()
         return result
@@ -151,7 +154,7 @@ class ArmExecutor(RtLoopNode):
             r = goal_handle.request.rollout
             result = ExecuteRollout.Result()
             result.result.rollout_id, result.result.arm = r.rollout_id, self.arm
-            return self._fail(goal_handle, result, "another rollout is being planned or executed")
+            return self._fail(goal_handle, result, "another rollout is being planned or executed", RolloutResult.FAILURE_BUSY)
         try:
             return self._execute_one(goal_handle)
         finally:
@@ -163,14 +166,14 @@ class ArmExecutor(RtLoopNode):
         result.result.rollout_id, result.result.arm, result.result.dt = r.rollout_id, self.arm, r.dt
         result.result.start_time = r.start_time
         if not 2 <= len(r.positions) <= self.p["max_points"]:
-            return self._fail(goal_handle, result, f"a rollout needs 2 to {self.p['max_points']} points, got {len(r.positions)}")
+            return self._fail(goal_handle, result, f"a rollout needs 2 to {self.p['max_points']} points, got {len(r.positions)}", RolloutResult.FAILURE_PATH)
         # Plan from a fresh joint state: after a simulator or robot-driver restart the last one is stale
         # (and from another clock) until the new publisher is discovered; wait for it, up to state_timeout.
         deadline = time.monotonic() + self.p["state_timeout"]
         while self.state is None or time.monotonic() - self.state_wall > 0.2:
             if time.monotonic() > deadline:
                 what = "no /joint_states received yet" if self.state is None else f"no /joint_states for {self.p['state_timeout']} s"
-                return self._fail(goal_handle, result, what)
+                return self._fail(goal_handle, result, what, RolloutResult.FAILURE_TRANSIENT)
             time.sleep(0.01)
         quat = np.array([r.orientation.x, r.orientation.y, r.orientation.z, r.orientation.w])
         try:
@@ -184,8 +187,10 @@ class ArmExecutor(RtLoopNode):
             with self.lock:
                 self.finished.clear()
                 self.executor_core.begin(plan)
-        except ValueError as exc:
-            return self._fail(goal_handle, result, str(exc))
+        except StartTooSoon as exc:
+            return self._fail(goal_handle, result, str(exc), RolloutResult.FAILURE_START_TOO_SOON)
+        except ValueError as exc:  # the path itself (IK, limits, workspace) or a malformed rollout
+            return self._fail(goal_handle, result, str(exc), RolloutResult.FAILURE_PATH)
         feedback = ExecuteRollout.Feedback()
         period = 1.0 / max(self.p["feedback_rate"], 0.1)
         while not self.finished.wait(period):
@@ -193,12 +198,14 @@ class ArmExecutor(RtLoopNode):
                 with self.lock:
                     self.executor_core.cancel()
                 goal_handle.canceled()
-                result.result.message = "canceled"
+                result.result.message, result.result.failure = "canceled", RolloutResult.FAILURE_TRANSIENT
                 return result
             if time.monotonic() - self.state_wall > self.p["state_timeout"]:
                 with self.lock:
                     self.executor_core.cancel()
-                return self._fail(goal_handle, result, f"no /joint_states for {self.p['state_timeout']} s: rollout aborted")
+                return self._fail(
+                    goal_handle, result, f"no /joint_states for {self.p['state_timeout']} s: rollout aborted", RolloutResult.FAILURE_TRANSIENT
+                )
             with self.lock:
                 t = self.state[0]
                 feedback.progress = self.executor_core.progress(t)
@@ -206,8 +213,8 @@ class ArmExecutor(RtLoopNode):
         with self.lock:
             failure = self.executor_core.failure
             outcome = None if failure else self.executor_core.outcome()
-        if outcome is None:
-            return self._fail(goal_handle, result, failure)
+        if outcome is None:  # the arm was moved away (simulator reset) during the rollout
+            return self._fail(goal_handle, result, failure, RolloutResult.FAILURE_TRANSIENT)
         if r.release_at_end:
             self.pub_gripper.publish(Bool(data=True))
         res = result.result

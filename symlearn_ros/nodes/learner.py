@@ -46,7 +46,7 @@ from rclpy.node import Node
 from rclpy.task import Future
 from std_srvs.srv import Trigger
 from symlearn_msgs.action import ExecuteRollout
-from symlearn_msgs.msg import CartesianRollout, LearningProgress
+from symlearn_msgs.msg import CartesianRollout, LearningProgress, RolloutResult
 from symlearn_msgs.srv import EvaluateRollout, LearningStatus, ResetSim, StartLearning
 from visualization_msgs.msg import MarkerArray
 
@@ -84,12 +84,22 @@ STATE = {
 POLL = 0.01
 #: Longest wait [s, wall] for the executors to acknowledge the cancellation of a failed rollout's goals.
 CANCEL_SETTLE = 2.0
-#: Executor messages of rollouts refused for good: the same path would be refused again, so it is not retried.
-PERMANENT_FAILURES = ("IK failed", "above its limit", "outside the configured workspace", "unit quaternion", "a rollout needs")
 
 
 class RolloutFailed(RuntimeError):
-    """A rollout could not be executed or scored."""
+    """A rollout could not be executed or scored.
+
+    Parameters
+    ----------
+    message : str
+        What went wrong.
+    failure : int
+        Its kind, a ``RolloutResult.FAILURE_*`` constant (default: transient, worth another try).
+    """
+
+    def __init__(self, message: str, failure: int = RolloutResult.FAILURE_TRANSIENT) -> None:
+        super().__init__(message)
+        self.failure = failure
 
 
 class Learner(Node):
@@ -341,8 +351,9 @@ class Learner(Node):
     def _rollout_with_retry(self, run: LearningRun, rollout_id: str, left: np.ndarray, right: np.ndarray):
         """The RolloutReward of a rollout, trying twice; None if both attempts failed.
 
-        A rollout an executor refuses for good (:data:`PERMANENT_FAILURES`: the same path would be
-        refused again) is not tried a second time.
+        The executor's ``RolloutResult.failure`` decides: a path refused for good (``FAILURE_PATH``) is
+        not tried a second time, a start too soon is tried with twice the approach time, a busy
+        executor is waited out first.
         """
         approach = self.p["approach_time_after_reset"] if run.spec.scene else self.p["approach_time"]
         for attempt in (1, 2):
@@ -350,11 +361,11 @@ class Learner(Node):
                 return self._rollout(run, rollout_id, left, right, approach)
             except RolloutFailed as exc:
                 self.get_logger().warning(f"rollout {rollout_id} attempt {attempt} failed: {exc}")
-                if "too fast" in str(exc):
-                    approach *= 2.0
-                elif any(reason in str(exc) for reason in PERMANENT_FAILURES):
+                if exc.failure == RolloutResult.FAILURE_PATH:
                     return None
-                if ("rejected" in str(exc) or "another rollout" in str(exc)) and attempt == 1:
+                if exc.failure == RolloutResult.FAILURE_START_TOO_SOON:
+                    approach *= 2.0
+                if exc.failure == RolloutResult.FAILURE_BUSY and attempt == 1:
                     # An executor still busy with an earlier rollout (one sent before this learner was
                     # restarted, or one whose result was lost): let it finish before trying again.
                     try:
@@ -433,7 +444,7 @@ class Learner(Node):
         for arm, handle in handles.items():
             if not handle.accepted:
                 _cancel_accepted(goals.values())
-                raise RolloutFailed(f"{arm} executor rejected the rollout")
+                raise RolloutFailed(f"{arm} executor rejected the rollout", RolloutResult.FAILURE_BUSY)
         # Results are due once the last sample has been tracked; an executor that died or hangs misses that
         # (the sim keeps running for the other arm). The wall time-out covers a sim that stopped too.
         due = start_sec + (len(left) - 1) * dt + self.p["result_grace"]
@@ -444,8 +455,8 @@ class Learner(Node):
             except RolloutFailed as exc:  # a time-out: name the arms whose results did not come
                 late = " and ".join(arm for arm, f in futures.items() if not f.done())
                 raise RolloutFailed(f"{late} {exc}" if late else str(exc)) from None
-            if failure:
-                raise RolloutFailed(failure)
+            if failure is not None:
+                raise RolloutFailed(*failure)
         except RolloutFailed:
             # One arm refused or aborted (typically at planning, before the start time) or did not answer: the
             # other arm's goal is cancelled (it holds instead of executing its half alone), and the rollout only
@@ -464,7 +475,8 @@ class Learner(Node):
 
 
 def _first_failure_or_all(futures: dict) -> Future:
-    """A future done when one arm's result is a failure (its result: the reason) or all are in (result "")."""
+    """A future done when one arm's result is a failure (its result: the reason and its ``FAILURE_*`` kind)
+    or when all are in (result None)."""
     combined = Future()
     lock = threading.Lock()
 
@@ -473,12 +485,15 @@ def _first_failure_or_all(futures: dict) -> Future:
             if combined.done():
                 return
             for arm, f in futures.items():
-                if f.done() and (f.exception() is not None or not f.result().result.result.success):
-                    why = f.exception() if f.exception() is not None else f.result().result.result.message
-                    combined.set_result(f"{arm} arm: {why}")
+                if f.done() and f.exception() is not None:
+                    combined.set_result((f"{arm} arm: {f.exception()}", RolloutResult.FAILURE_TRANSIENT))
+                    return
+                if f.done() and not f.result().result.result.success:
+                    res = f.result().result.result
+                    combined.set_result((f"{arm} arm: {res.message}", res.failure))
                     return
             if all(f.done() for f in futures.values()):
-                combined.set_result("")
+                combined.set_result(None)
 
     for f in futures.values():
         f.add_done_callback(on_done)

@@ -54,6 +54,13 @@ def _rest_after(state: tuple[np.ndarray, np.ndarray, np.ndarray], duration: floa
     return q + 0.5 * duration * dq, zero, zero.copy()
 
 
+class StartTooSoon(ValueError):
+    """The start time leaves too little time to reach the first point; a later start may succeed.
+
+    Every other ``ValueError`` of :meth:`ArmRolloutExecutor.plan` refuses the path itself.
+    """
+
+
 @dataclass
 class RolloutOutcome:
     """What one arm did during a rollout.
@@ -194,8 +201,10 @@ class ArmRolloutExecutor:
 
         Raises
         ------
+        StartTooSoon
+            A start time not far enough in the future to reach the first point.
         ValueError
-            Bad arguments, a start time not in the future, an unreachable point
+            Bad arguments, an unreachable point
             (:class:`~symlearn_ros.robot.ik.IKError`), or a reference above a
             joint velocity/acceleration limit
             (:class:`~symlearn_ros.robot.computed_torque.TrajectoryLimitError`).
@@ -212,7 +221,7 @@ class ArmRolloutExecutor:
         t_start = float(finite_array(start_time, "start_time", shape=()))
         t_now = float(finite_array(now, "now", shape=()))
         if t_start <= t_now + 2 * step:
-            raise ValueError(f"start_time {t_start:.3f} s is not far enough in the future (now {t_now:.3f} s)")
+            raise StartTooSoon(f"start_time {t_start:.3f} s is not far enough in the future (now {t_now:.3f} s)")
         inside = self.model.workspace.contains(targets)
         if not np.all(inside):
             i = int(np.argmin(inside))
@@ -226,7 +235,7 @@ class ArmRolloutExecutor:
                 self.model, self.arm, QuinticSegment(t_now, t_start, (q0, dq0, np.zeros(7)), track_ref.evaluate(t_start))
             )
         except ValueError as exc:
-            raise ValueError(f"approach to the first point is too fast for a start in {t_start - t_now:.2f} s: {exc}") from exc
+            raise StartTooSoon(f"approach to the first point is too fast for a start in {t_start - t_now:.2f} s: {exc}") from exc
         end_state = track_ref.evaluate(track_ref.t_end)
         stop = None
         for duration in (STOP_TIME, 2 * STOP_TIME, 4 * STOP_TIME):
