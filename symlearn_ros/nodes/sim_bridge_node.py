@@ -29,6 +29,7 @@ limits are enforced on every step whatever arrives.
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
 from pathlib import Path
@@ -90,8 +91,9 @@ class SimBridge(RtLoopNode):
         # megabyte images then fill their own shared-memory segment, not the one /joint_states goes through.
         # Sharing it, a joint state published right after an image was now and then lost and only repaired
         # with the next one, after the lockstep had waited command_timeout (14 holds in 120 s of towel scene).
+        # The process's ROS arguments apply to it too (topic remappings of the camera streams).
         self.camera_context = Context()
-        rclpy.init(context=self.camera_context, domain_id=self.context.get_domain_id())
+        rclpy.init(args=sys.argv, context=self.camera_context, domain_id=self.context.get_domain_id())
         self.camera_node = Node("sim_camera", namespace=self.get_namespace(), context=self.camera_context)
         cam = self.camera_node
         self.pub_color = cam.create_publisher(Image, "/camera/color/image_raw", IMAGE_QOS)
