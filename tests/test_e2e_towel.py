@@ -11,6 +11,8 @@ from symlearn_msgs.msg import LearningProgress
 from symlearn_msgs.srv import LearningStatus, StartLearning
 
 from nodesys import node_system
+from sim_bridge.camera import look_down_pose
+from sim_bridge.cloth import TowelConfig
 from symlearn_ros.client import record_demos, run_learning
 from symlearn_ros.nodes.common import IMAGE_QOS
 
@@ -37,7 +39,9 @@ def test_towel_fold_learning_over_dds_scores_from_the_camera(tmp_path):
     depth = frames[-1]
     assert depth.encoding == "32FC1" and infos and infos[-1].k[0] > 0 and infos[-1].width == depth.width
     d = np.frombuffer(depth.data, dtype=np.float32).reshape(depth.height, depth.width)
-    assert 1.0 < np.nanmedian(d) < 2.0
+    # Metres, not millimetres: most valid pixels see the table top (or the towel on it) from the camera's height.
+    camera_to_table = look_down_pose()[2, 3] - TowelConfig().center[2]
+    assert abs(np.nanmedian(d) - camera_to_table) < 0.02, (np.nanmedian(d), camera_to_table)
     assert np.isnan(d).any() and np.isfinite(d).mean() > 0.5  # NaN where invalid (off the table, dropouts), as REP 118 says
     state = json.loads((run_dir / "state.json").read_text())
     assert len(state["history"]) == 2

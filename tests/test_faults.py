@@ -360,7 +360,7 @@ def test_a_run_killed_at_random_moments_resumes_without_losing_or_repeating_upda
     assert proc.stdout.readline().startswith("resumed")
     t0 = time.monotonic()
     assert proc.wait(timeout=300) == 0, proc.stderr.read()
-    loop = time.monotonic() - t0  # the 30 updates' wall time: kills land inside it on a fast or a slow machine
+    loop = time.monotonic() - t0  # the 30 updates' wall time [s]
     proc.stdout.close()
     proc.stderr.close()
     per_update = loop / 30  # kills land inside an update (mid-proposal, mid-checkpoint) on a fast or a slow machine
