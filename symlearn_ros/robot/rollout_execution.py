@@ -43,6 +43,10 @@ RELATCH_TOLERANCE = 0.005
 #: (15 rad/s at 500 Hz): the arm was teleported (a simulator reset); a
 #: rollout in progress is aborted.
 TELEPORT_TOLERANCE = 0.03
+#: Joint speed [rad/s] no motion reaches: between states further apart in time
+#: (this executor stalled and the lockstep sim went on holding its last command),
+#: a jump is a teleport only beyond this speed times the time between them.
+TELEPORT_SPEED = 15.0
 #: Duration [s] of the blend to rest after the last point.
 STOP_TIME = 0.5
 
@@ -127,6 +131,7 @@ class ArmRolloutExecutor:
         self._stop: ComputedTorqueController | None = None
         self._targets = np.zeros((0, 3))
         self._last_q: np.ndarray | None = None
+        self._last_t = 0.0
         #: Why the last rollout was aborted (None while it runs or after success).
         self.failure: str | None = None
         self._sample_times = np.zeros(0)
@@ -257,8 +262,10 @@ class ArmRolloutExecutor:
     # -------------------------------------------------------------- control
     def command(self, t: float, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
         """Torques (7,) [N·m] for the measured state ``q``, ``dq`` at time ``t`` [s]."""
-        jumped = self._last_q is not None and float(np.max(np.abs(np.asarray(q) - self._last_q))) > TELEPORT_TOLERANCE
-        self._last_q = np.array(q, dtype=float)
+        jumped = self._last_q is not None and float(np.max(np.abs(np.asarray(q) - self._last_q))) > max(
+            TELEPORT_TOLERANCE, TELEPORT_SPEED * (t - self._last_t)
+        )
+        self._last_q, self._last_t = np.array(q, dtype=float), t
         if jumped and (self._track is not None or self._stop is not None):
             if self._track is not None:
                 self.failure = "the arm was moved to another configuration (simulator reset) during the rollout"
