@@ -49,7 +49,7 @@ from sim_bridge.towel_task import FoldShape, TowelTask
 from symlearn_ros import towel_fold
 from symlearn_ros.experiments import study
 from symlearn_ros.experiments.study import COLORS, Setup, load_paper_tables, seeded_rng
-from symlearn_ros.learning import STRATEGIES, make_strategy
+from symlearn_ros.learning import STRATEGIES, demonstrated_start, make_strategy
 from symlearn_ros.perception.towel_reward import A_REF, B_REF
 from symlearn_ros.reps import DEFAULT_COV_SHARE
 from symlearn_ros.validation import positive_int
@@ -92,6 +92,7 @@ class Config:
     exploration: float = towel_fold.EXPLORATION
     seed: int = 0
     refine: bool = True
+    grasp_start: bool = True
 
     def __post_init__(self) -> None:
         study.check_settings(self, {"rollouts": 2})
@@ -353,6 +354,7 @@ def run_study(config: Config, workers: int = 2, progress: bool = True, ray: str 
             n_steps=towel_fold.N_STEPS,
             n_runs=b,
             surface_min_variance=towel_fold.SURFACE_MIN_VARIANCE,
+            start=demonstrated_start(setup.left_demos, setup.right_demos) if config.grasp_start else None,
         )
         for m in METHODS
     }
@@ -450,7 +452,8 @@ def _summary(res: MethodResult, at: list[int]) -> dict:
     (None if none did); ``slipped``/``lost``/``failed``: shares of the rollouts; ``kl``/``sample_kl``: the
     update made from the iteration's rollouts (mean over the seeds; None for the last iteration, which feeds
     no update); ``path_std``: :func:`path_std` [m], mean over the seeds; ``final_policy``: the final mean
-    policies' rectangle sides and wrinkle indicator per seed.
+    policies' rectangle sides and wrinkle indicator per seed; ``rollouts``: every rollout's reward
+    [iteration][seed][rollout], so that a spread can be traced to the rollouts that make it.
     """
     means = res.rollout.mean(axis=2)  # (updates + 1, seeds): each iteration's mean rollout reward
     return {
@@ -467,6 +470,7 @@ def _summary(res: MethodResult, at: list[int]) -> dict:
         "path_std": res.path_std.mean(axis=1).tolist(),
         "final_policy": {name: res.policy_shape[-1, :, j].tolist() for j, name in enumerate(("a", "b", "slope"))},
         "n_params": res.n_params,
+        "rollouts": res.rollout.tolist(),
     }
 
 
@@ -607,7 +611,10 @@ def build_markdown(doc: dict, total_seconds: float) -> str:
         f"`ours`: mean ± std over {proto['seeds']} seeds of each iteration's mean reward over its "
         f"{proto['rollouts']} rollouts (eq. 11, 0 is best; iteration k: the policy after k updates). "
         f"ProMPs M = {proto['n_basis']}, h = {proto['width']}, exploration variance {settings['exploration']:g} m²; "
-        f"{settings['demos']} demonstrations, estimated symmetry plane; {proto['updates']} updates × "
+        f"{settings['demos']} demonstrations, estimated symmetry plane"
+        f"{' refined by eq. (8)' if settings.get('refine', True) else ''}; rollouts start "
+        f"{'at the demonstrated grasp points' if settings.get('grasp_start', True) else 'where sampled'}; "
+        f"{proto['updates']} updates × "
         f"{proto['rollouts']} rollouts reusing the previous {proto['reuse']}; REPS epsilon = {settings['epsilon']}, "
         f"M-step `{settings['m_step']}`. "
         "`paper`: Table II as printed (one real-robot run; its ± is the spread over the rollouts, comparable with "
@@ -771,11 +778,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         plots_help="skip the PNG plots and image strips",
         workers_help="worker processes scoring the rollouts",
     )
+    parser.add_argument(
+        "--free-start",
+        dest="grasp_start",
+        action="store_false",
+        help="start each rollout where its sampled trajectory starts, not at the towel's corners "
+        "(the demonstrations' grasp points; symlearn_ros.learning.pin_start)",
+    )
 
 
 def config_from_args(args: argparse.Namespace) -> Config:
     """The :class:`Config` of parsed arguments."""
-    return study.build_config(Config, args)
+    return study.build_config(Config, args, grasp_start=args.grasp_start)
 
 
 def _learn(config: Config, workers: int, progress: bool, ray: str | None) -> study.StudyOutput:

@@ -163,6 +163,11 @@ class Strategy(ABC):
         Trajectory samples ``N_t`` of the proposals.
     n_updates : int
         Updates already done (non-zero for a restored checkpoint).
+    start : array_like, shape (2, 3), optional
+        Where the left and right trajectories must start [m] (a task whose
+        grippers grasp an object there first, the towel's corners): every
+        trajectory is moved by :func:`pin_start`. None: they start where the
+        sampled parameters put them.
     """
 
     name: ClassVar[str] = ""
@@ -175,6 +180,7 @@ class Strategy(ABC):
         *,
         n_steps: int,
         n_updates: int = 0,
+        start: object | None = None,
     ) -> None:
         if not isinstance(promp, ProMP) or promp.n_dims != 3:
             raise ValueError("promp must be a 3-D ProMP")
@@ -183,6 +189,7 @@ class Strategy(ABC):
         self._reps = list(reps)
         self.n_steps = positive_int(n_steps, "n_steps", minimum=2)
         self.n_updates = positive_int(n_updates, "n_updates", minimum=0)
+        self.start = None if start is None else finite_array(start, "start", shape=(2, 3))
 
     @staticmethod
     def _make_reps(
@@ -276,10 +283,17 @@ class Strategy(ABC):
         p = finite_array(params, "params", ndim=tuple(range(1, 6)))
         if p.shape[-1] != self.n_params:
             raise ValueError(f"params must have {self.n_params} entries in the last axis, got shape {p.shape}")
-        left, right, _ = self._decode(
+        left, right, _ = self._paths(
             p, self.n_steps if n_steps is None else positive_int(n_steps, "n_steps", minimum=2)
         )
         return left, right
+
+    def _paths(self, params: np.ndarray, n_steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """:meth:`_decode`, with both trajectories moved to :attr:`start` if it is set."""
+        left, right, surfaces = self._decode(params, n_steps)
+        if self.start is None:
+            return left, right, surfaces
+        return pin_start(self.promp, left, self.start[0]), pin_start(self.promp, right, self.start[1]), surfaces
 
     # ------------------------------------------------------------- batched
     def propose_batch(self, n_rollouts: int, rngs: Sequence[np.random.Generator]) -> Proposal:
@@ -306,7 +320,7 @@ class Strategy(ABC):
             chol = reps.cholesky()
             parts.append(reps.mean[:, None, :] + np.matmul(z[:, :, sl], chol.transpose(0, 2, 1)))
         params = np.concatenate(parts, axis=2)
-        left, right, surfaces = self._decode(params, self.n_steps)
+        left, right, surfaces = self._paths(params, self.n_steps)
         return Proposal(left, right, params, surfaces, self.n_updates)
 
     def update_batch(self, proposal: Proposal, rewards: object) -> UpdateInfo:
@@ -414,6 +428,7 @@ class Strategy(ABC):
                 "obs_noise": self.promp.obs_noise,
             },
             "surface_kind": None if self.surface0 is None else self.surface0.kind,
+            "start": None if self.start is None else self.start.tolist(),
         }
 
     def save(self, path: str | os.PathLike[str], rng: np.random.Generator | None = None) -> Path:
@@ -500,7 +515,13 @@ class Strategy(ABC):
             # Not target.__init__ (it fits from ProMPs and surface covariances): Strategy.__init__ sets every field.
             new = target.__new__(target)
             Strategy.__init__(
-                new, promp, reps, surface, n_steps=int(header["n_steps"]), n_updates=int(header["n_updates"])
+                new,
+                promp,
+                reps,
+                surface,
+                n_steps=int(header["n_steps"]),
+                n_updates=int(header["n_updates"]),
+                start=header.get("start"),  # files before start existed: None
             )
         except (KeyError, TypeError, AttributeError, IndexError) as exc:
             raise ValueError(f"{path} is an inconsistent strategy checkpoint: {type(exc).__name__}: {exc}") from exc
@@ -607,6 +628,8 @@ class DL(Strategy):
         Trajectory samples ``N_t`` of the proposals.
     n_runs : int
         Independent runs learned at once (batch axis ``B``).
+    start : array_like, shape (2, 3), optional
+        Start points of the left and right trajectories (:class:`Strategy`).
     """
 
     name = "DL"
@@ -622,12 +645,13 @@ class DL(Strategy):
         m_step: str = DEFAULT_M_STEP,
         n_steps: int = 100,
         n_runs: int = 1,
+        start: object | None = None,
     ) -> None:
         blocks = [_promp_block(promp_left, "promp_left"), _promp_block(promp_right, "promp_right")]
         if not promp_left.same_basis(promp_right):
             raise ValueError("promp_left and promp_right must have the same basis")
         reps = self._make_reps(blocks, epsilon=epsilon, reuse=reuse, cov_share=cov_share, m_step=m_step, n_runs=n_runs)
-        super().__init__(promp_left, reps, None, n_steps=n_steps)
+        super().__init__(promp_left, reps, None, n_steps=n_steps, start=start)
 
     def _decode(self, params: np.ndarray, n_steps: int) -> tuple[np.ndarray, np.ndarray, None]:
         n = self.promp.n_weights
@@ -654,7 +678,7 @@ class SL(Strategy):
         Fitted ProMP of the left (first) arm.
     surface : Surface
         The symmetry ``rho_0`` (plane, sphere, cylinder or composed planes).
-    epsilon, reuse, cov_share, m_step, n_steps, n_runs
+    epsilon, reuse, cov_share, m_step, n_steps, n_runs, start
         As :class:`DL`.
     """
 
@@ -671,6 +695,7 @@ class SL(Strategy):
         m_step: str = DEFAULT_M_STEP,
         n_steps: int = 100,
         n_runs: int = 1,
+        start: object | None = None,
     ) -> None:
         if not isinstance(surface, Surface):
             raise ValueError(f"surface must be a Surface, got {type(surface).__name__}")
@@ -682,7 +707,7 @@ class SL(Strategy):
             m_step=m_step,
             n_runs=n_runs,
         )
-        super().__init__(promp_left, reps, surface, n_steps=n_steps)
+        super().__init__(promp_left, reps, surface, n_steps=n_steps, start=start)
 
     def surface(self, run: int = 0) -> Surface:
         """The fixed symmetry surface (the same for every run)."""
@@ -719,7 +744,7 @@ class RSL(Strategy):
         the ``"weighted_ml"`` M-step for them. A task whose second arm must
         start where it holds something (the towel's corner) wants a small
         one: every sampled surface moves the mirrored start.
-    epsilon, reuse, cov_share, m_step, n_steps, n_runs
+    epsilon, reuse, cov_share, m_step, n_steps, n_runs, start
         As :class:`DL`.
     """
 
@@ -738,6 +763,7 @@ class RSL(Strategy):
         m_step: str = DEFAULT_M_STEP,
         n_steps: int = 100,
         n_runs: int = 1,
+        start: object | None = None,
     ) -> None:
         if not isinstance(surface, Surface):
             raise ValueError(f"surface must be a Surface, got {type(surface).__name__}")
@@ -758,7 +784,7 @@ class RSL(Strategy):
             m_step=m_step,
             n_runs=n_runs,
         )
-        super().__init__(promp_left, reps, surface, n_steps=n_steps)
+        super().__init__(promp_left, reps, surface, n_steps=n_steps, start=start)
 
     @property
     def _surface_class(self) -> type[Surface]:
@@ -787,6 +813,43 @@ class RSL(Strategy):
         return left, symmetrize_promp(left, self.surface(run))
 
 
+def pin_start(promp: ProMP, paths: np.ndarray, start: np.ndarray) -> np.ndarray:
+    """Move trajectories so that they start at ``start``: ProMP conditioning on the first point.
+
+    The smallest change of the weights (in the Euclidean norm, each axis on
+    its own) that puts a trajectory's first point at ``start`` is
+    ``Δw = φ₀ (x₀ − φ₀ᵀ w) / ‖φ₀‖²``; on the trajectory it is the start
+    error times ``g(t) = φ(t)ᵀ φ₀ / ‖φ₀‖²``, which is 1 at the start and
+    fades with the overlap of the basis functions (for the towel's 15
+    functions of width 0.0167: 0.49 at 20 %, 0.02 at 50 % of the motion).
+    A task uses it where its rollouts begin by grasping an object at a known
+    place: the exploration then changes the motion, not the grasp.
+
+    Parameters
+    ----------
+    promp : ProMP
+        The basis of the trajectories.
+    paths : numpy.ndarray, shape (..., N_t, 3)
+        Trajectories [m], uniform in phase.
+    start : numpy.ndarray, shape (3,)
+        The start point [m].
+
+    Returns
+    -------
+    numpy.ndarray, shape (..., N_t, 3)
+        The moved trajectories; their first point is ``start``.
+    """
+    phi = promp.basis(promp.phases(paths.shape[-2]))
+    blend = phi @ phi[0] / (phi[0] @ phi[0])
+    return paths + blend[:, None] * (start - paths[..., :1, :])
+
+
+def demonstrated_start(left: object, right: object) -> np.ndarray:
+    """Mean first point of the left and right demonstrations (K, N_t, 3) [m], shape (2, 3): where they grasp."""
+    arms = [finite_array(d, name, ndim=3) for d, name in ((left, "left"), (right, "right"))]
+    return np.stack([d[:, 0, :].mean(axis=0) for d in arms])
+
+
 def make_strategy(
     name: str,
     promp_left: ProMP,
@@ -799,7 +862,7 @@ def make_strategy(
 
     DL needs ``promp_right``; SL ``surface``; RSL ``surface`` and
     ``surface_cov``. ``settings`` are ``epsilon``, ``reuse``, ``cov_share``,
-    ``m_step``, ``n_steps``, ``n_runs`` and, used by RSL only,
+    ``m_step``, ``n_steps``, ``n_runs``, ``start`` and, used by RSL only,
     ``surface_min_variance``.
     """
     rsl_only = (

@@ -48,7 +48,7 @@ from symlearn_ros.estimation import (
     refine_estimate,
     select_surface,
 )
-from symlearn_ros.learning import STRATEGIES, Proposal, Strategy, make_strategy
+from symlearn_ros.learning import STRATEGIES, Proposal, Strategy, demonstrated_start, make_strategy
 from symlearn_ros.promp import ProMP
 from symlearn_ros.storage import confined_path, safe_name, write_json_atomic
 from symlearn_ros.surfaces import Surface, surface_from_params
@@ -265,6 +265,7 @@ class LearningRun:
             m_step=spec.m_step,
             n_steps=spec.n_steps,
             surface_min_variance=spec.surface_min_variance,
+            start=demonstrated_start(demos.left, demos.right) if spec.grasp_start else None,
         )
         run_dir = Path(run_dir)
         (run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)

@@ -50,6 +50,12 @@ class TaskSpec:
         ``""`` (arms only) or ``"towel"`` (the cloth, reset before every rollout).
     release_at_end : bool
         Open the grippers when the trajectory ends.
+    grasp_start : bool
+        Every rollout starts where the demonstrations start
+        (:func:`~symlearn_ros.learning.demonstrated_start`, applied by
+        :func:`~symlearn_ros.learning.pin_start`): the grippers close on an
+        object there, as the towel's corners are held in the paper's
+        experiment from the start of every rollout.
     """
 
     name: str
@@ -65,6 +71,7 @@ class TaskSpec:
     reuse: int
     scene: str
     release_at_end: bool
+    grasp_start: bool
 
 
 def check_task(name: str) -> str:
@@ -92,6 +99,7 @@ def task_spec(name: str) -> TaskSpec:
             towel_fold.REUSE,
             "towel",
             True,
+            True,
         )
     task = path_tasks.make_path_task(name)
     return TaskSpec(
@@ -107,5 +115,6 @@ def task_spec(name: str) -> TaskSpec:
         DEFAULT_M_STEP,
         DEFAULT_REUSE,
         "",
+        False,
         False,
     )

@@ -25,7 +25,7 @@ SETTLE_TIME = 1.0
 #: main job runs it (``symlearn main``).
 CONTROL_RATE, PHYSICS_SUBSTEPS = 250.0, 2
 #: Time from a rollout's arrival to its common start time [s]: the learner's ``approach_time_after_reset``
-#: (after the reset the arms are at the demonstrations' start, millimetres to centimetres from the rollout's).
+#: (after the reset the arms are at the demonstrations' start, where every rollout starts: ``TaskSpec.grasp_start``).
 APPROACH_TIME = 0.5
 #: Learning protocol of Table II: updates, rollouts per update, reused rollouts.
 UPDATES = 5

@@ -69,10 +69,10 @@ def test_towel_fold_learning_over_dds_scores_from_the_camera(tmp_path):
     # And its video, from the rollout's start to the scoring frame at the camera's 5 Hz of sim time.
     assert read_frame_count(after.with_name(f"{response.run_id}-final-mean.mp4")) >= 5
     assert (run_dir / "report.md").read_text().count("final mean policy") == 1
-    # Each executor closed its gripper where its rollouts started, and the sim pinched the towel there. The
-    # left start is the demonstrations' (the towel's corner); RSL's right start is its mirror through the
-    # sampled plane, which can close above the towel and pinch nothing (docs/towel.md, "Table II with this model").
+    # Each executor closed its gripper where its rollouts started, and the sim pinched the towel there: every
+    # rollout of the towel task starts at the demonstrations' grasp points (the towel's corners), RSL's
+    # mirrored right arm included (TaskSpec.grasp_start, docs/towel.md "Grasping where a rollout starts").
     sim_log = (tmp_path / "logs" / "sim_bridge.log").read_text(errors="replace")
     closed = re.findall(r"(left|right) gripper closed on (\d+) cloth particles", sim_log)
     assert {arm for arm, _ in closed} == {"left", "right"}, closed
-    assert any(arm == "left" and int(n) >= 1 for arm, n in closed), closed
+    assert all(int(n) >= 1 for _, n in closed), closed

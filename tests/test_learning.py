@@ -5,7 +5,7 @@ import pytest
 
 from symlearn_ros.experiments.path_tasks import make_path_task, project_onto
 from symlearn_ros.gaussian import kl_gaussian
-from symlearn_ros.learning import DL, RSL, SL, Proposal, Strategy, make_strategy
+from symlearn_ros.learning import DL, RSL, SL, Proposal, Strategy, demonstrated_start, make_strategy, pin_start
 from symlearn_ros.promp import ProMP
 from symlearn_ros.surfaces import ComposedSymmetry, Cylinder, Plane, Sphere, surface_from_params
 
@@ -163,6 +163,48 @@ def test_checkpoint_restore_continues_bit_for_bit(name, m_step, tmp_path):
         np.testing.assert_array_equal(ra.mean, rb.mean)
         np.testing.assert_array_equal(ra.cov, rb.cov)
         np.testing.assert_array_equal(ra.buffer_samples, rb.buffer_samples)
+
+
+START = np.array([[0.6, 0.15, 0.0], [0.6, -0.15, 0.0]])
+
+
+def test_pin_start_is_the_minimum_norm_weight_change_that_moves_the_first_point():
+    promp, _ = _promps()
+    w = np.random.default_rng(8).normal(size=(5, promp.n_weights))
+    paths = promp.trajectory(w, 40)
+    pinned = pin_start(promp, paths, START[0])
+    np.testing.assert_allclose(pinned[:, 0], np.broadcast_to(START[0], (5, 3)), atol=1e-12)
+    # The same as conditioning each axis' weights on the first point with an isotropic prior.
+    phi0 = promp.basis(0.0)[0]
+    blocks = w.reshape(5, 3, promp.n_basis)
+    moved = blocks + phi0 * ((START[0][None, :] - blocks @ phi0) / (phi0 @ phi0))[..., None]
+    np.testing.assert_allclose(pinned, promp.trajectory(moved.reshape(5, -1), 40), atol=1e-12)
+    # The change fades with the basis overlap: the end of the motion is where it was.
+    np.testing.assert_allclose(pinned[:, -1], paths[:, -1], atol=1e-3 * np.abs(START[0] - paths[:, 0]).max())
+
+
+@pytest.mark.parametrize("name", ["DL", "SL", "RSL"])
+def test_a_strategy_with_a_start_starts_every_rollout_and_its_mean_there_and_keeps_it(name, tmp_path):
+    rng = np.random.default_rng(9)
+    free, pinned = _strategies(n_steps=40)[name], _strategies(n_steps=40, start=START)[name]
+    a, b = free.propose(6, np.random.default_rng(9)), pinned.propose(6, rng)
+    np.testing.assert_array_equal(a.params, b.params)  # the same samples, moved
+    np.testing.assert_allclose(b.left[:, 0], np.broadcast_to(START[0], (6, 3)), atol=1e-12)
+    np.testing.assert_allclose(b.right[:, 0], np.broadcast_to(START[1], (6, 3)), atol=1e-12)
+    assert np.abs(a.right[:, 0] - START[1]).max() > 1e-3  # they did not start there on their own
+    mean_left, mean_right = pinned.mean_trajectories()
+    np.testing.assert_allclose([mean_left[0], mean_right[0]], START, atol=1e-12)
+    restored = Strategy.load(pinned.save(tmp_path / "ckpt"))
+    np.testing.assert_array_equal(restored.start, START)
+    np.testing.assert_array_equal(restored.trajectories(b.params)[1], b.right)
+    with pytest.raises(ValueError, match="start"):
+        _strategies(start=START[0])
+
+
+def test_demonstrated_start_is_the_mean_first_point_of_each_arm():
+    task = make_path_task("path_plane", n_steps=40)
+    left, right = task.demos(5, np.random.default_rng(0))
+    np.testing.assert_allclose(demonstrated_start(left, right), [left[:, 0].mean(0), right[:, 0].mean(0)])
 
 
 def test_checkpoint_without_rng_and_wrong_files(tmp_path):

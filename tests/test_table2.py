@@ -105,9 +105,14 @@ def test_cli_writes_table2_json_md_and_plots_in_the_table1_schema(cli_out):
         assert entry["mean"] == entry["curve_mean"]  # every iteration is a Table II column
     assert doc["paper"]["towel_fold"]["RSL"]["mean"][5] == -1.21
     assert doc["settings"]["m_step"] == "weighted_ml"
+    assert doc["settings"]["grasp_start"] is True  # every rollout starts at the demonstrated grasp
     for entry in doc["scenarios"]["towel_fold"].values():  # per iteration: 0 (START) and 1
         for key in ("slipped", "lost", "failed", "path_std", "rollout_spread"):
             assert len(entry[key]) == 2 and all(v >= 0 for v in entry[key])
+        rollouts = np.array(entry["rollouts"])  # [iteration][seed][rollout]
+        assert rollouts.shape == (2, 2, 2)
+        np.testing.assert_allclose(rollouts.mean(axis=2).mean(axis=1), entry["curve_mean"])
+        np.testing.assert_allclose(rollouts.std(axis=2, ddof=1).mean(axis=1), entry["rollout_spread"])
         # The update made from iteration 0's rollouts; the last iteration feeds none.
         # The first update weighs 2 new rollouts (no reuse yet): its sample KL reaches at most ln 2 < epsilon.
         assert entry["sample_kl"][0] == pytest.approx(min(doc["settings"]["epsilon"], np.log(2)), abs=1e-6)
