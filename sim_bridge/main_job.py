@@ -26,7 +26,8 @@ import numpy as np
 from symlearn_ros import towel_fold
 from symlearn_ros.client import record_demos, run_learning, system_params
 from symlearn_ros.launcher import NodeSystem, ros_environment
-from symlearn_ros.report import markdown_table, plot_reward_curves
+from symlearn_ros.markdown import markdown_table
+from symlearn_ros.report import plot_reward_curves
 from symlearn_ros.run import mean_ci95
 
 #: Protocols: (demonstrations, updates, rollouts per update, rollouts reused). FULL is Table II's (5 updates of 12
@@ -144,27 +145,80 @@ def learning_check(history: list[dict]) -> dict:
 
 def write_report(out: Path, runs: dict[str, Path], seconds: float, protocol: tuple[int, int, int, int]) -> Path:
     """The main job's report: table vs the paper, curves, strip, videos of the final folds, fold check."""
-    from symlearn_ros.perception.towel_reward import A_REF, B_REF
+    states = {name: json.loads((d / "state.json").read_text()) for name, d in runs.items()}
+    _plot_rewards(states, out / "rewards.png")
+    rollouts = out / "data" / "rollouts"
+    _strip(_strip_images(states, rollouts), out / "towel_strip.png")
+    d, updates, rollouts_n, reuse = protocol
+    lines = [
+        "# Towel folding through the node system (main job)",
+        "",
+        f"Simulated dual-arm Baxter, {d} kinesthetic demonstrations by the scripted teacher, ProMPs with M = 15, h = "
+        "0.0167, "
+        f"{updates} updates of {rollouts_n} rollouts reusing the previous {reuse}, one seed; wall time "
+        f"{seconds / 60:.1f} min.",
+        "Rewards are R = R_acc + R_shape + R_wrinkle (eqs. 11-12) from the roof Kinect; 0 is best. "
+        "Ours: mean ± std over the executed rollouts of each iteration (the paper's statistic over its rollouts); "
+        "a rollout is not executed when an executor refuses its path (joint limits, workspace, IK) or fails it.",
+        "",
+        *_results_table(states),
+        "",
+        "![rewards](rewards.png)",
+        "",
+        *_learning_section(states),
+        "",
+        "## Towel (start, after update 1, final mean policy)",
+        "",
+        "![strip](towel_strip.png)",
+        "",
+        "Videos of the roof camera during each final mean-policy rollout (from its start to the scoring frame, in "
+        "sim time): "
+        + ", ".join(
+            f"[{name}](data/rollouts/{states[name]['run_id']}-final-mean.mp4)"
+            for name in runs
+            if (rollouts / f"{states[name]['run_id']}-final-mean.mp4").is_file()
+        ),
+        "",
+        *_fold_section(states),
+        "",
+        "## Runs",
+        "",
+    ]
+    lines += [f"- {name}: [{runs[name].name}](data/runs/{runs[name].name}/report.md)" for name in runs]
+    path = out / "report.md"
+    path.write_text("\n".join(lines) + "\n")
+    return path
 
+
+def _results_table(states: dict[str, dict]) -> list[str]:
+    """Each strategy's row (its rollouts per iteration, :func:`_rollout_cell`) and the paper's Table II row."""
     paper = json.loads(resources.files("symlearn_ros").joinpath("data/paper_tables.json").read_text())["table2"][
         "towel_fold"
     ]
-    states = {name: json.loads((d / "state.json").read_text()) for name, d in runs.items()}
     n_it = max(len(s["history"]) for s in states.values())
     header = ["", "START"] + [f"{k} update{'s' if k > 1 else ''}" for k in range(1, n_it)]
-    rows, curves = [], []
+    rows = []
     for name, state in states.items():
-        h = state["history"]
-        rows.append([f"{name} ours"] + [_rollout_cell(np.array(r["rewards"], dtype=float)) for r in h])
+        rows.append([f"{name} ours"] + [_rollout_cell(np.array(r["rewards"], dtype=float)) for r in state["history"]])
         if name in paper:
             rows.append(
                 [f"{name} paper"]
                 + [f"{m:.2f} ± {s:.2f}" for m, s in zip(paper[name]["mean"][:n_it], paper[name]["std"][:n_it])]
             )
-        stats = np.array([mean_ci95(np.array(r["rewards"])) for r in h])
-        curves.append((name, np.arange(len(h)), stats[:, 0], stats[:, 1], stats[:, 2]))
-    plot_reward_curves(curves, out / "rewards.png", "towel_fold over the node system (mean and 95% CI of the rollouts)")
-    rollouts = out / "data" / "rollouts"
+    return markdown_table(header, rows)
+
+
+def _plot_rewards(states: dict[str, dict], path: Path) -> None:
+    """Each strategy's mean rollout reward per iteration and its 95 % CI."""
+    curves = []
+    for name, state in states.items():
+        stats = np.array([mean_ci95(np.array(r["rewards"])) for r in state["history"]])
+        curves.append((name, np.arange(len(stats)), stats[:, 0], stats[:, 1], stats[:, 2]))
+    plot_reward_curves(curves, path, "towel_fold over the node system (mean and 95% CI of the rollouts)")
+
+
+def _strip_images(states: dict[str, dict], rollouts: Path) -> dict[str, list[tuple[str, Path | None]]]:
+    """The towel images of :func:`_strip` per strategy: start, after update 1, final mean policy."""
     images = {}
     for name, state in states.items():
         rid = state["run_id"]
@@ -180,7 +234,39 @@ def write_report(out: Path, runs: dict[str, Path], seconds: float, protocol: tup
             ),
             ("final mean policy", rollouts / f"{rid}-final-mean_after.png"),
         ]
-    _strip(images, out / "towel_strip.png")
+    return images
+
+
+def _learning_section(states: dict[str, dict]) -> list[str]:
+    """ "Did it learn?": :func:`learning_check` of each strategy's run."""
+    return [
+        "## Did it learn? (the last iteration's rollouts against START's)",
+        "",
+        *markdown_table(
+            ["strategy", "START (95 % CI half-width)", "last iteration", "gain", "learned", "worst share not executed"],
+            [
+                [
+                    name,
+                    f"{c['start']:.2f} (± {c['start_half_width']:.2f})",
+                    f"{c['end']:.2f}",
+                    f"{c['gain']:+.2f}",
+                    "yes" if c["learned"] else "**no**",
+                    f"{100 * c['worst_not_executed']:.0f} %",
+                ]
+                for name, c in ((n, learning_check(st["history"])) for n, st in states.items())
+            ],
+        ),
+        "",
+        "*learned*: the last iteration's mean rollout reward is above START's by more than the half-width of START's "
+        "95 % "
+        "confidence interval.",
+    ]
+
+
+def _fold_section(states: dict[str, dict]) -> list[str]:
+    """ "Is the learned fold a fold?": each final mean policy's rectangle and wrinkle slope against the references."""
+    from symlearn_ros.perception.towel_reward import A_REF, B_REF
+
     flat = flat_towel_slope()
     fold_rows = []
     for name, state in states.items():
@@ -202,78 +288,21 @@ def write_report(out: Path, runs: dict[str, Path], seconds: float, protocol: tup
                 f"{m['fill_ratio']:.3f}",
             ]
         )
-    d, updates, rollouts_n, reuse = protocol
-    lines = [
-        "# Towel folding through the node system (main job)",
-        "",
-        f"Simulated dual-arm Baxter, {d} kinesthetic demonstrations by the scripted teacher, ProMPs with M = 15, h = "
-        "0.0167, "
-        f"{updates} updates of {rollouts_n} rollouts reusing the previous {reuse}, one seed; wall time "
-        f"{seconds / 60:.1f} min.",
-        "Rewards are R = R_acc + R_shape + R_wrinkle (eqs. 11-12) from the roof Kinect; 0 is best. "
-        "Ours: mean ± std over the executed rollouts of each iteration (the paper's statistic over its rollouts); "
-        "a rollout is not executed when an executor refuses its path (joint limits, workspace, IK) or fails it.",
-        "",
-        markdown_table(header, rows),
-        "",
-        "![rewards](rewards.png)",
-        "",
-        "## Did it learn? (the last iteration's rollouts against START's)",
-        "",
-        markdown_table(
-            ["strategy", "START (95 % CI half-width)", "last iteration", "gain", "learned", "worst share not executed"],
-            [
-                [
-                    name,
-                    f"{c['start']:.2f} (± {c['start_half_width']:.2f})",
-                    f"{c['end']:.2f}",
-                    f"{c['gain']:+.2f}",
-                    "yes" if c["learned"] else "**no**",
-                    f"{100 * c['worst_not_executed']:.0f} %",
-                ]
-                for name, c in ((n, learning_check(st["history"])) for n, st in states.items())
-            ],
-        ),
-        "",
-        "*learned*: the last iteration's mean rollout reward is above START's by more than the half-width of START's "
-        "95 % "
-        "confidence interval.",
-        "",
-        "## Towel (start, after update 1, final mean policy)",
-        "",
-        "![strip](towel_strip.png)",
-        "",
-        "Videos of the roof camera during each final mean-policy rollout (from its start to the scoring frame, in "
-        "sim time): "
-        + ", ".join(
-            f"[{name}](data/rollouts/{states[name]['run_id']}-final-mean.mp4)"
-            for name in runs
-            if (rollouts / f"{states[name]['run_id']}-final-mean.mp4").is_file()
-        ),
-        "",
+    header = [
+        "strategy",
+        "final mean-policy reward",
+        "rectangle A x B [m]",
+        "within 10 %",
+        "wrinkle slope",
+        "fill ratio",
+    ]
+    return [
         f"## Is the learned fold a fold? (reference A_r x B_r = {A_REF:.2f} x {B_REF:.2f} m, tolerance "
         f"{SIDE_TOLERANCE:.0%}; "
         f"flat unfolded towel's wrinkle slope {flat:.4f})",
         "",
-        markdown_table(
-            [
-                "strategy",
-                "final mean-policy reward",
-                "rectangle A x B [m]",
-                "within 10 %",
-                "wrinkle slope",
-                "fill ratio",
-            ],
-            fold_rows,
-        ),
-        "",
-        "## Runs",
-        "",
+        *markdown_table(header, fold_rows),
     ]
-    lines += [f"- {name}: [{runs[name].name}](data/runs/{runs[name].name}/report.md)" for name in runs]
-    path = out / "report.md"
-    path.write_text("\n".join(lines) + "\n")
-    return path
 
 
 def run(args: argparse.Namespace) -> int:

@@ -50,6 +50,7 @@ from symlearn_ros import towel_fold
 from symlearn_ros.experiments import study
 from symlearn_ros.experiments.study import COLORS, Setup, load_paper_tables, seeded_rng
 from symlearn_ros.learning import STRATEGIES, make_strategy
+from symlearn_ros.markdown import markdown_table
 from symlearn_ros.perception.towel_reward import A_REF, B_REF
 from symlearn_ros.reps import DEFAULT_COV_SHARE
 from symlearn_ros.validation import positive_int
@@ -599,7 +600,6 @@ def build_markdown(doc: dict, total_seconds: float) -> str:
     methods = doc["scenarios"][SCENARIO]
     paper = doc["paper"][SCENARIO]
     at = next(iter(methods.values()))["at"]
-    n_iter = len(next(iter(methods.values()))["curve_mean"])
     header = ["method", "source"] + [study.iteration_label(a) for a in at]
     lines = [
         "# Table II: reward while learning to fold a towel",
@@ -613,28 +613,13 @@ def build_markdown(doc: dict, total_seconds: float) -> str:
         "`paper`: Table II as printed (one real-robot run; its ± is the spread over the rollouts, comparable with "
         "our *rollout spread* below, not with our ± over seeds).",
         "",
-        *study.markdown_head(header),
-    ]
-    for m, res in methods.items():
-        lines += study.comparison_rows([m], res, paper[m], at)
-    lines += ["", "## Per iteration (ours)", "", *study.markdown_head(["method", "quantity", *map(str, range(n_iter))])]
-    for m, res in methods.items():
-        rows = {
-            "mean policy": [study.format_mean_std(a, b) for a, b in zip(res["policy_mean"], res["policy_std"])],
-            "rollout spread": [f"{v:.2f}" for v in res["rollout_spread"]],
-            "rollouts that kept the towel": ["—" if v is None else f"{v:.2f}" for v in res["kept_mean"]],
-            "cloth slid in a grip": [f"{100 * v:.0f} %" for v in res["slipped"]],
-            "towel lost by a grip": [f"{100 * v:.0f} %" for v in res["lost"]],
-            "refused (workspace, IK, limits)": [f"{100 * v:.0f} %" for v in res["failed"]],
-            "path std [mm]": [f"{1e3 * v:.2f}" for v in res["path_std"]],
-            "KL(new ‖ old) [nats]": ["—" if v is None else f"{v:.3g}" for v in res["kl"]],
-            "sample-weight KL [nats]": ["—" if v is None else f"{v:.3g}" for v in res["sample_kl"]],
-        }
-        lines += [study.markdown_row([m, label, *cells]) for label, cells in rows.items()]
-    c = doc["claims"]
-    refs = doc["references"]
-    rf = refs["reference_fold"]
-    lines += [
+        *markdown_table(
+            header, [r for m, res in methods.items() for r in study.comparison_rows([m], res, paper[m], at)]
+        ),
+        "",
+        "## Per iteration (ours)",
+        "",
+        *_per_iteration_table(methods),
         "",
         "*mean policy*: reward of the policy mean (no exploration), mean ± std over the seeds; *rollout spread*: "
         "std over an iteration's rollouts, mean over the seeds; *rollouts that kept the towel*: mean reward of the "
@@ -644,43 +629,7 @@ def build_markdown(doc: dict, total_seconds: float) -> str:
         f"reward {towel_task.FAILURE_REWARD:g}; *path std*: std of the rollouts' gripper positions about their mean "
         "path; *KL*: of the update made from that iteration's rollouts (mean over the seeds).",
         "",
-        "## The paper's claims on our study",
-        "",
-        "| claim | RSL − DL, rollouts (p) | RSL − DL, mean policy (p) | holds |",
-        "|---|---|---|---|",
-        f"| START (paper: RSL behind) | {c['start']['difference']:+.2f} ({_p(c['start']['p'])}) | "
-        f"{c['start']['policy_difference']:+.2f} ({_p(c['start']['policy_p'])}) | — |",
-        f"| RSL ahead after the first update | {c['after_first_update']['difference']:+.2f} "
-        f"({_p(c['after_first_update']['p'])}) | {c['after_first_update']['policy_difference']:+.2f} "
-        f"({_p(c['after_first_update']['policy_p'])}) | {_yes(c['rsl_ahead_after_first_update'])} |",
-        f"| RSL ahead at the end | {c['end']['difference']:+.2f} ({_p(c['end']['p'])}) | "
-        f"{c['end']['policy_difference']:+.2f} ({_p(c['end']['policy_p'])}) | {_yes(c['rsl_ahead_at_end'])} |",
-        "",
-        '*p*: one-sided Welch t-test of "RSL better than DL" over the seeds.',
-        "",
-        "Rollout spread START → end: "
-        + "; ".join(f"{m} {v['start']:.2f} → {v['end']:.2f}" for m, v in c["spread"].items())
-        + ".",
-        "",
-        f"The learned fold (final mean policy, every seed): bounding rectangle within {100 * SIDE_TOLERANCE:.0f} % of "
-        f"A_r × B_r = {100 * refs['a_ref']:.1f} × {100 * refs['b_ref']:.1f} cm and wrinkle indicator at most "
-        f"{FLAT_TOLERANCE} × the flat towel's (flat towel {np.mean(refs['flat_slope']):.3f}; the scripted ideal fold "
-        f"{rf.get('slope', float('nan')):.3f}, reward {rf['reward']:.2f}).",
-        "",
-        "| method | seed | A × B [cm] | side errors | wrinkle / flat | fold |",
-        "|---|---|---|---|---|---|",
-    ]
-    for m, res in methods.items():
-        fold, final = c["fold"][m], res["final_policy"]
-        for i, (a, b) in enumerate(zip(final["a"], final["b"])):
-            err = fold["side_error"][i]
-            lines.append(
-                f"| {m} | {i} | {100 * a:.1f} × {100 * b:.1f} | {100 * err[0]:.0f} %, {100 * err[1]:.0f} % | "
-                f"{fold['slope_ratio'][i]:.2f} | {_yes(fold['sides_ok'][i] and fold['flat_ok'][i])} |"
-            )
-    lines += [
-        "",
-        f"All claims hold: {_yes(c['holds'])}.",
+        *_claims_section(doc["claims"], doc["references"], methods),
     ]
     lines += study.markdown_footer(
         "Plots: `rewards_towel_fold.png` (Fig. 9 style: −R on a log scale, mean and 95 % CI of the mean over the "
@@ -693,6 +642,87 @@ def build_markdown(doc: dict, total_seconds: float) -> str:
         total_seconds,
     )
     return "\n".join(lines)
+
+
+def _per_iteration_table(methods: dict[str, dict]) -> list[str]:
+    """Our diagnostics per iteration: mean policy, rollout spread, towel kept, slid and lost, refused, KL."""
+    n_iter = len(next(iter(methods.values()))["curve_mean"])
+    rows = []
+    for m, res in methods.items():
+        quantities = {
+            "mean policy": [study.format_mean_std(a, b) for a, b in zip(res["policy_mean"], res["policy_std"])],
+            "rollout spread": [f"{v:.2f}" for v in res["rollout_spread"]],
+            "rollouts that kept the towel": ["—" if v is None else f"{v:.2f}" for v in res["kept_mean"]],
+            "cloth slid in a grip": [f"{100 * v:.0f} %" for v in res["slipped"]],
+            "towel lost by a grip": [f"{100 * v:.0f} %" for v in res["lost"]],
+            "refused (workspace, IK, limits)": [f"{100 * v:.0f} %" for v in res["failed"]],
+            "path std [mm]": [f"{1e3 * v:.2f}" for v in res["path_std"]],
+            "KL(new ‖ old) [nats]": ["—" if v is None else f"{v:.3g}" for v in res["kl"]],
+            "sample-weight KL [nats]": ["—" if v is None else f"{v:.3g}" for v in res["sample_kl"]],
+        }
+        rows += [[m, label, *cells] for label, cells in quantities.items()]
+    return markdown_table(["method", "quantity", *map(str, range(n_iter))], rows)
+
+
+def _claims_section(c: dict, refs: dict, methods: dict[str, dict]) -> list[str]:
+    """The paper's claims on our study (:func:`evaluate_claims`): RSL against DL, then the fold of every seed."""
+    rf = refs["reference_fold"]
+    claims = [
+        ["START (paper: RSL behind)", c["start"], "—"],
+        ["RSL ahead after the first update", c["after_first_update"], _yes(c["rsl_ahead_after_first_update"])],
+        ["RSL ahead at the end", c["end"], _yes(c["rsl_ahead_at_end"])],
+    ]
+    return [
+        "## The paper's claims on our study",
+        "",
+        *markdown_table(
+            ["claim", "RSL − DL, rollouts (p)", "RSL − DL, mean policy (p)", "holds"],
+            [
+                [
+                    claim,
+                    f"{e['difference']:+.2f} ({_p(e['p'])})",
+                    f"{e['policy_difference']:+.2f} ({_p(e['policy_p'])})",
+                    holds,
+                ]
+                for claim, e, holds in claims
+            ],
+        ),
+        "",
+        '*p*: one-sided Welch t-test of "RSL better than DL" over the seeds.',
+        "",
+        "Rollout spread START → end: "
+        + "; ".join(f"{m} {v['start']:.2f} → {v['end']:.2f}" for m, v in c["spread"].items())
+        + ".",
+        "",
+        f"The learned fold (final mean policy, every seed): bounding rectangle within {100 * SIDE_TOLERANCE:.0f} % of "
+        f"A_r × B_r = {100 * refs['a_ref']:.1f} × {100 * refs['b_ref']:.1f} cm and wrinkle indicator at most "
+        f"{FLAT_TOLERANCE} × the flat towel's (flat towel {np.mean(refs['flat_slope']):.3f}; the scripted ideal fold "
+        f"{rf.get('slope', float('nan')):.3f}, reward {rf['reward']:.2f}).",
+        "",
+        *_fold_table(c["fold"], methods),
+        "",
+        f"All claims hold: {_yes(c['holds'])}.",
+    ]
+
+
+def _fold_table(fold: dict[str, dict], methods: dict[str, dict]) -> list[str]:
+    """The final mean policy's fold of every method and seed: rectangle, side errors, wrinkles, verdict."""
+    rows = []
+    for m, res in methods.items():
+        check, final = fold[m], res["final_policy"]
+        for i, (a, b) in enumerate(zip(final["a"], final["b"])):
+            err = check["side_error"][i]
+            rows.append(
+                [
+                    m,
+                    i,
+                    f"{100 * a:.1f} × {100 * b:.1f}",
+                    f"{100 * err[0]:.0f} %, {100 * err[1]:.0f} %",
+                    f"{check['slope_ratio'][i]:.2f}",
+                    _yes(check["sides_ok"][i] and check["flat_ok"][i]),
+                ]
+            )
+    return markdown_table(["method", "seed", "A × B [cm]", "side errors", "wrinkle / flat", "fold"], rows)
 
 
 # -------------------------------------------------------------------- plots

@@ -18,6 +18,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from symlearn_ros.markdown import markdown_table
 from symlearn_ros.storage import write_bytes_atomic
 from symlearn_ros.surfaces import Plane, Surface
 
@@ -100,13 +101,6 @@ def plot_trajectories(
     return _save(fig, path)
 
 
-def markdown_table(header: Sequence[str], rows: Sequence[Sequence[object]]) -> str:
-    """A GitHub markdown table."""
-    lines = ["| " + " | ".join(map(str, header)) + " |", "|" + "|".join(" --- " for _ in header) + "|"]
-    lines += ["| " + " | ".join(map(str, r)) + " |" for r in rows]
-    return "\n".join(lines)
-
-
 def write_run_report(run, demos, extra: str = "") -> Path:
     """Write ``report.md`` and its plots into the run folder.
 
@@ -123,26 +117,7 @@ def write_run_report(run, demos, extra: str = "") -> Path:
     Path
         The report file.
     """
-    folder = run.run_dir
-    cfg = run.config
-    history = run.history
-    x = np.array([h.update_index for h in history])
-    mean = np.array([h.mean_reward for h in history])
-    low = np.array([h.ci95_low for h in history])
-    high = np.array([h.ci95_high for h in history])
-    plot_reward_curves(
-        [(cfg.strategy, x, mean, low, high)], folder / "rewards.png", f"{cfg.task}: {cfg.strategy} over the node system"
-    )
-    mean_left, mean_right = run.strategy.mean_trajectories()
-    plot_trajectories(
-        demos.left,
-        demos.right,
-        mean_left,
-        mean_right,
-        run.surface(),
-        folder / "trajectories.png",
-        f"{cfg.task}: demos and final mean policy",
-    )
+    _plot_run(run, demos)
     rows = [
         [
             h.update_index,
@@ -152,8 +127,52 @@ def write_run_report(run, demos, extra: str = "") -> Path:
             len(h.failed),
             f"{h.kl:.3g}",
         ]
-        for h in history
+        for h in run.history
     ]
+    lines = [
+        *_run_summary(run),
+        "",
+        "## Rewards per update (0 is best)",
+        "",
+        *markdown_table(["update", "rollouts", "mean reward", "95% CI", "failed", "KL(new||old)"], rows),
+        "",
+        "![rewards](rewards.png)",
+        "",
+        "![trajectories](trajectories.png)",
+        "",
+        extra,
+    ]
+    return write_bytes_atomic(run.run_dir / "report.md", "\n".join(lines).encode())
+
+
+def _plot_run(run, demos) -> None:
+    """``rewards.png`` and ``trajectories.png`` of a run report (see :func:`write_run_report`)."""
+    cfg = run.config
+    history = run.history
+    x = np.array([h.update_index for h in history])
+    mean = np.array([h.mean_reward for h in history])
+    low = np.array([h.ci95_low for h in history])
+    high = np.array([h.ci95_high for h in history])
+    plot_reward_curves(
+        [(cfg.strategy, x, mean, low, high)],
+        run.run_dir / "rewards.png",
+        f"{cfg.task}: {cfg.strategy} over the node system",
+    )
+    mean_left, mean_right = run.strategy.mean_trajectories()
+    plot_trajectories(
+        demos.left,
+        demos.right,
+        mean_left,
+        mean_right,
+        run.surface(),
+        run.run_dir / "trajectories.png",
+        f"{cfg.task}: demos and final mean policy",
+    )
+
+
+def _run_summary(run) -> list[str]:
+    """The title and the list of a run report: settings, status, demonstrations, surface, final mean policy."""
+    cfg = run.config
     surface = run.state["surface"]
     lines = [
         f"# Learning run `{run.run_id}`",
@@ -184,16 +203,4 @@ def write_run_report(run, demos, extra: str = "") -> Path:
             )
         else:
             lines.append("- final mean policy: its rollout failed (see the learner log)")
-    lines += [
-        "",
-        "## Rewards per update (0 is best)",
-        "",
-        markdown_table(["update", "rollouts", "mean reward", "95% CI", "failed", "KL(new||old)"], rows),
-        "",
-        "![rewards](rewards.png)",
-        "",
-        "![trajectories](trajectories.png)",
-        "",
-        extra,
-    ]
-    return write_bytes_atomic(folder / "report.md", "\n".join(lines).encode())
+    return lines

@@ -13,7 +13,8 @@
   :func:`welch_p`, :func:`curve_summary`).
 * The outputs: the paper's tables (:func:`load_paper_tables`), the JSON
   ``protocol`` entry (:func:`protocol`), Markdown cells, rows and footer
-  (:func:`format_mean_std`, :func:`comparison_rows`, :func:`markdown_footer`),
+  (:func:`format_mean_std`, :func:`comparison_rows`, :func:`markdown_footer`;
+  the tables: :func:`symlearn_ros.markdown.markdown_table`),
   reward plots (:func:`plot_cost_band`, :func:`plot_paper_points`,
   :func:`finish_cost_axes`, :func:`save_figure`).
 * The command line: the shared options (:func:`add_study_arguments`,
@@ -433,18 +434,8 @@ def iteration_label(k: int) -> str:
     return "START" if k == 0 else f"{k} update{'s' if k > 1 else ''}"
 
 
-def markdown_row(cells: Sequence[str]) -> str:
-    """One row of a Markdown table."""
-    return "| " + " | ".join(cells) + " |"
-
-
-def markdown_head(header: Sequence[str]) -> list[str]:
-    """The title row and the separator row of a Markdown table."""
-    return [markdown_row(header), "|" + "---|" * len(header)]
-
-
-def comparison_rows(labels: Sequence[str], ours: Mapping, paper: Mapping | None, at: Sequence[int]) -> list[str]:
-    """Our row and the paper's (if given) of a results table: ``mean ± std`` at the iterations ``at``.
+def comparison_rows(labels: Sequence[str], ours: Mapping, paper: Mapping | None, at: Sequence[int]) -> list[list[str]]:
+    """The cells of our row and the paper's (if given) of a results table: ``mean ± std`` at the iterations ``at``.
 
     Parameters
     ----------
@@ -457,9 +448,7 @@ def comparison_rows(labels: Sequence[str], ours: Mapping, paper: Mapping | None,
     """
     rows = [(ours, "ours")] + ([] if paper is None else [(paper, "paper")])
     return [
-        markdown_row(
-            [*labels, source, *(format_mean_std(m, s) for k, m, s in zip(e["at"], e["mean"], e["std"]) if k in at)]
-        )
+        [*labels, source, *(format_mean_std(m, s) for k, m, s in zip(e["at"], e["mean"], e["std"]) if k in at)]
         for e, source in rows
     ]
 

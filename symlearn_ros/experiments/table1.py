@@ -56,6 +56,7 @@ from symlearn_ros.experiments.path_tasks import (
 )
 from symlearn_ros.experiments.study import COLORS, Setup, load_paper_tables, seeded_rng
 from symlearn_ros.learning import DEFAULT_EPSILON, DEFAULT_REUSE, make_strategy, update_batches
+from symlearn_ros.markdown import markdown_table
 from symlearn_ros.reps import DEFAULT_COV_SHARE, M_STEPS, check_m_step
 from symlearn_ros.surfaces import surface_from_params
 from symlearn_ros.validation import positive_int
@@ -625,28 +626,120 @@ def build_json(config: Config, result: StudyResult) -> dict:
 
 def _claims_table(c: dict) -> list[str]:
     """The per-scenario claims of one M-step (:func:`evaluate_claims`) as a Markdown table."""
-    lines = [
-        "| scenario | sym | sym ahead of DL in updates 1-150 | p(sym > DL) at 10 / 50 / 100 | p(DL > sym) at 200 / end "
-        "| DL overtakes from update | final sym − DL (p) |",
-        "|---|---|---|---|---|---|---|",
+    header = [
+        "scenario",
+        "sym",
+        "sym ahead of DL in updates 1-150",
+        "p(sym > DL) at 10 / 50 / 100",
+        "p(DL > sym) at 200 / end",
+        "DL overtakes from update",
+        "final sym − DL (p)",
     ]
-    for key, e in c.items():
-        pvals = " / ".join(f"{p:.2g}" for p in e["welch_p"].values())
-        late = " / ".join(f"{p:.2g}" for p in e["late_p"].values())
-        over = "never" if e["dl_overtakes_at"] is None else str(e["dl_overtakes_at"])
-        lines.append(
-            f"| {key} | {e['symmetric']} | {100 * e['sym_ahead_fraction']:.0f} % | {pvals} | {late} | {over} | "
-            f"{e['final_difference']:+.3g} ({e['final_p']:.2g}) |"
-        )
-    return lines
+    rows = [
+        [
+            key,
+            e["symmetric"],
+            f"{100 * e['sym_ahead_fraction']:.0f} %",
+            " / ".join(f"{p:.2g}" for p in e["welch_p"].values()),
+            " / ".join(f"{p:.2g}" for p in e["late_p"].values()),
+            "never" if e["dl_overtakes_at"] is None else str(e["dl_overtakes_at"]),
+            f"{e['final_difference']:+.3g} ({e['final_p']:.2g})",
+        ]
+        for key, e in c.items()
+    ]
+    return markdown_table(header, rows)
 
 
 def _paper_claims_table(rows: list[dict]) -> list[str]:
-    lines = ["| the paper says | scenario | test | p at updates | holds (p < 0.05) |", "|---|---|---|---|---|"]
-    for r in rows:
-        pvals = ", ".join(f"{p:.2g} ({k})" for k, p in zip(r["at"], r["p"]))
-        lines.append(f"| {r['claim']} | {r['scenario']} | {r['test']} | {pvals} | {r['holds']} |")
+    """The paper's claims restated on our study (:func:`paper_claims`) as a Markdown table."""
+    return markdown_table(
+        ["the paper says", "scenario", "test", "p at updates", "holds (p < 0.05)"],
+        [
+            [
+                r["claim"],
+                r["scenario"],
+                r["test"],
+                ", ".join(f"{p:.2g} ({k})" for k, p in zip(r["at"], r["p"])),
+                r["holds"],
+            ]
+            for r in rows
+        ],
+    )
+
+
+def _results_table(doc: dict, sets: dict[str, dict], m_steps: Sequence[str]) -> list[str]:
+    """Our rows of every scenario and method, one per M-step, each followed by the paper's row (if it has one)."""
+    at = next(iter(next(iter(doc["scenarios"].values())).values()))["at"]
+    rows = []
+    for key in doc["scenarios"]:
+        for method in doc["scenarios"][key]:
+            for m in m_steps:
+                e = sets[m]["scenarios"][key][method]
+                rows.append(
+                    [key, method, f"ours, {m}", *(study.format_mean_std(a, b) for a, b in zip(e["mean"], e["std"]))]
+                )
+            ref = doc["paper"].get(key, {}).get(method)
+            if ref is not None:
+                cells = [study.format_mean_std(a, b) for k, a, b in zip(ref["at"], ref["mean"], ref["std"]) if k in at]
+                rows.append([key, method, "paper", *cells])
+    return markdown_table(["scenario", "method", "source"] + [study.iteration_label(a) for a in at], rows)
+
+
+def _distance_section(doc: dict) -> list[str]:
+    """Which M-step is closer to the paper's Table I (:func:`paper_distance`), overall and per scenario."""
+    dist = doc["paper_distance"]
+    keys = list(next(iter(dist.values()))["per_scenario"])
+    rows = [
+        [
+            m,
+            "—" if d["mean_abs_log_ratio"] is None else f"{d['mean_abs_log_ratio']:.3f}",
+            str(d["cells"]),
+            *(f"{d['per_scenario'][k]:.3f}" for k in keys),
+        ]
+        for m, d in dist.items()
+    ]
+    lines = [
+        "## Which M-step is closer to the paper's Table I",
+        "",
+        "Measure: mean |ln(ours / paper)| of the mean rewards over the paper's cells after 10 to 500 updates "
+        "(START excluded: it does not depend on the M-step); 0 is a perfect match, 0.69 a factor of two.",
+        "",
+        *markdown_table(["M-step", "mean |ln(ours / paper)|", "cells", *keys], rows),
+    ]
+    if doc["closer_to_paper"] is not None:
+        lines += ["", f"Closer to the paper: **{doc['closer_to_paper']}**."]
     return lines
+
+
+def _refinement_section(refinement: dict[str, dict | None]) -> list[str]:
+    """Each scenario's estimated surface before and after :func:`refine_estimate`, with the KL and the change."""
+    rows = []
+    for key, r in refinement.items():
+        if r is None:
+            rows.append([key, "(not refined)", "", "", "", ""])
+            continue
+        before, after = (surface_from_params(r["kind"], r[k]).describe() for k in ("params_before", "params_after"))
+        rows.append(
+            [
+                key,
+                before,
+                after,
+                f"{r['kl_before']:.4g} → {r['kl_after']:.4g}",
+                _params(r["param_change"]),
+                f"{r['param_change_norm']:.4f}",
+            ]
+        )
+    header = ["scenario", "estimated [m]", "refined [m]", "KL before → after [nats]", "parameter change", "|change|"]
+    return [
+        "## The estimated symmetry and its refinement",
+        "",
+        "The surface estimated from the demonstrations (every demo pair, `estimate_surface`) and the same after "
+        "minimizing KL(ProMP2 || ProMP1^s) within 3 standard deviations of the estimate (`refine_estimate`: the "
+        "per-demo covariance divided by the number of demos); the "
+        "demonstrations, hence these, are shared by every seed.",
+        "",
+        *markdown_table(header, rows),
+    ]
 
 
 def build_markdown(doc: dict, total_seconds: float) -> str:
@@ -654,8 +747,6 @@ def build_markdown(doc: dict, total_seconds: float) -> str:
     proto, settings = doc["protocol"], doc["settings"]
     m_steps = settings["m_steps"]
     sets = {doc["m_step"]: doc, **doc["m_steps"]}
-    at = next(iter(next(iter(doc["scenarios"].values())).values()))["at"]
-    header = ["scenario", "method", "source"] + [study.iteration_label(a) for a in at]
     lines = [
         "# Table I: reward while learning to follow a path with the end-effectors' midpoint",
         "",
@@ -669,63 +760,12 @@ def build_markdown(doc: dict, total_seconds: float) -> str:
         f"{'refined' if settings['refine'] else 'not refined'}. "
         "`paper` rows: Table I as printed (the valve rows are ours only).",
         "",
-        *study.markdown_head(header),
-    ]
-    for key in doc["scenarios"]:
-        for method in doc["scenarios"][key]:
-            for m in m_steps:
-                e = sets[m]["scenarios"][key][method]
-                lines.append(
-                    study.markdown_row(
-                        [key, method, f"ours, {m}", *(study.format_mean_std(a, b) for a, b in zip(e["mean"], e["std"]))]
-                    )
-                )
-            ref = doc["paper"].get(key, {}).get(method)
-            if ref is not None:
-                cells = [study.format_mean_std(a, b) for k, a, b in zip(ref["at"], ref["mean"], ref["std"]) if k in at]
-                lines.append(study.markdown_row([key, method, "paper", *cells]))
-    lines += ["", "## Which M-step is closer to the paper's Table I", ""]
-    lines += [
-        "Measure: mean |ln(ours / paper)| of the mean rewards over the paper's cells after 10 to 500 updates "
-        "(START excluded: it does not depend on the M-step); 0 is a perfect match, 0.69 a factor of two.",
+        *_results_table(doc, sets, m_steps),
         "",
-    ]
-    dist = doc["paper_distance"]
-    keys = list(next(iter(dist.values()))["per_scenario"])
-    lines += study.markdown_head(["M-step", "mean |ln(ours / paper)|", "cells", *keys])
-    for m, d in dist.items():
-        value = "—" if d["mean_abs_log_ratio"] is None else f"{d['mean_abs_log_ratio']:.3f}"
-        lines.append(study.markdown_row([m, value, str(d["cells"]), *(f"{d['per_scenario'][k]:.3f}" for k in keys)]))
-    if doc["closer_to_paper"] is not None:
-        lines += ["", f"Closer to the paper: **{doc['closer_to_paper']}**."]
-    lines += ["", "## The estimated symmetry and its refinement", ""]
-    lines += [
-        "The surface estimated from the demonstrations (every demo pair, `estimate_surface`) and the same after "
-        "minimizing KL(ProMP2 || ProMP1^s) within 3 standard deviations of the estimate (`refine_estimate`: the "
-        "per-demo covariance divided by the number of demos); the "
-        "demonstrations, hence these, are shared by every seed.",
+        *_distance_section(doc),
         "",
+        *_refinement_section(doc["refinement"]),
     ]
-    lines += study.markdown_head(
-        ["scenario", "estimated [m]", "refined [m]", "KL before → after [nats]", "parameter change", "|change|"]
-    )
-    for key, r in doc["refinement"].items():
-        if r is None:
-            lines.append(study.markdown_row([key, "(not refined)", "", "", "", ""]))
-            continue
-        before, after = (surface_from_params(r["kind"], r[k]).describe() for k in ("params_before", "params_after"))
-        lines.append(
-            study.markdown_row(
-                [
-                    key,
-                    before,
-                    after,
-                    f"{r['kl_before']:.4g} → {r['kl_after']:.4g}",
-                    _params(r["param_change"]),
-                    f"{r['param_change_norm']:.4f}",
-                ]
-            )
-        )
     for m in m_steps:
         lines += ["", f"## The paper's claims on our study, M-step `{m}`", ""]
         lines += _paper_claims_table(sets[m]["paper_claims"])
