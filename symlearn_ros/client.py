@@ -93,12 +93,8 @@ def cmd_up(args: argparse.Namespace) -> int:
             else f"at most {policy.max_restarts} restarts per node within {policy.window:.0f} s"
         )
         print(f"  a node that exits is restarted ({respawn}); Ctrl-C stops every node", flush=True)
-        while True:
-            time.sleep(0.2)
-            reason = supervisor.check()
-            if reason:
-                report(reason)
-                return 1
+        report(supervisor.run())  # returns when a node exited once more than the policy allows
+        return 1
     except KeyboardInterrupt:
         print("symlearn: stopping")
         return 0

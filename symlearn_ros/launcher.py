@@ -260,8 +260,11 @@ class NodeSystem:
                 except ProcessLookupError:
                     pass
             deadline = time.monotonic() + wait
-            while any(n.alive() for n in running) and time.monotonic() < deadline:
-                time.sleep(0.05)
+            for node in running:
+                try:
+                    node.process.wait(timeout=max(0.0, deadline - time.monotonic()))  # type: ignore[union-attr]
+                except subprocess.TimeoutExpired:
+                    pass  # still running: the next signal follows (past SIGKILL, its exit code is None)
         if self._reservation is not None:
             self._reservation.release()
             self._reservation = None

@@ -8,13 +8,18 @@ window the system gives up and says why. Every exit is reported with its exit
 code and the last lines of the node's log. It works on whatever labels the
 system has, so several robot instances need nothing more.
 
-The supervisor is polled (:meth:`Supervisor.check`) from the thread that
-started the system: the kernel's parent-death signal that ends the nodes with
-their launcher follows the thread that started a process.
+The supervisor runs (:meth:`Supervisor.run`) in the thread that started the
+system: the kernel's parent-death signal that ends the nodes with their
+launcher follows the thread that started a process. Between two looks at the
+nodes (:meth:`Supervisor.check`) it sleeps until a node exits or a restart is
+due (:meth:`Supervisor.wait`, on the nodes' pidfds), with the thread's signal
+handlers still running.
 """
 
 from __future__ import annotations
 
+import os
+import select
 import signal
 import time
 from collections.abc import Callable
@@ -126,3 +131,30 @@ class Supervisor:
                 f"s). Last log lines:\n{tail}"
             )
         return None
+
+    def wait(self) -> None:
+        """Sleep until a running node exits or the next restart is due; return at once if a node exited unseen.
+
+        A pidfd (``os.pidfd_open``) of each running node becomes readable when it exits, without reaping it: the
+        exit code stays for :meth:`check`. Signals interrupt the wait, and what their handlers raise goes through.
+        """
+        now = time.monotonic()
+        timeout = max(0.0, min(self.pending.values()) - now) if self.pending else None
+        fds: list[int] = []
+        try:
+            for label, node in self.system.nodes.items():
+                if label in self.pending:
+                    continue
+                if not node.alive():  # exited since the last check
+                    return
+                fds.append(os.pidfd_open(node.pid))  # type: ignore[arg-type]
+            select.select(fds, [], [], timeout)
+        finally:
+            for fd in fds:
+                os.close(fd)
+
+    def run(self) -> str:
+        """Restart the nodes that exit until one exits once more than the policy allows; returns why (:meth:`check`)."""
+        while (reason := self.check()) is None:
+            self.wait()
+        return reason

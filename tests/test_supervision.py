@@ -2,7 +2,9 @@
 
 1. without ROS: the supervisor restarts a process that keeps exiting, with
    doubling delays, and gives up past the limit with the exit code and the
-   last log lines; with respawn off the first exit stops the system;
+   last log lines; with respawn off the first exit stops the system; in
+   between it sleeps until a process exits or a restart is due; a stop
+   escalates from SIGINT to SIGTERM once the SIGINT timeout has passed;
 2. without ROS: a process asks for the parent-death signal only when a
    launcher started it (a node started by hand is unaffected), and one whose
    launcher is already gone does not start; stale Fast DDS shared-memory
@@ -105,6 +107,61 @@ def test_without_respawn_the_first_exit_stops_the_system(tmp_path):
     system.nodes["crasher"].process.wait()
     reason = supervisor.check()
     assert reason.startswith("crasher exited (exit code 3); respawn is off: stopping") and "about to fail" in reason
+
+
+def _one_process_system(tmp_path: Path, label: str, code: str) -> NodeSystem:
+    """A node system of one process running ``code``."""
+    system = NodeSystem(None, tmp_path, labels=["reward_evaluator"])
+    system.nodes = {label: NodeProcess(label, [sys.executable, "-c", code], tmp_path / f"{label}.log")}
+    return system
+
+
+def test_the_supervisor_sleeps_until_a_node_exits_or_its_restart_is_due(tmp_path):
+    system = _one_process_system(tmp_path, "sleeper", "import time; time.sleep(1.0); raise SystemExit(3)")
+    messages: list[str] = []
+    supervisor = Supervisor(system, RespawnPolicy(max_restarts=1, window=60.0, first_delay=0.5), messages.append)
+    system.start()
+    try:
+        node = system.nodes["sleeper"]
+        assert supervisor.check() is None and node.alive()
+        started = time.monotonic()
+        supervisor.wait()
+        assert not node.alive() and node.process.returncode == 3  # woken by the exit, not before
+        assert time.monotonic() - started < 10.0
+        assert supervisor.check() is None and "restarting it in 0.5 s" in messages[-1]
+        due = supervisor.pending["sleeper"]
+        supervisor.wait()
+        assert time.monotonic() >= due - 0.01  # woken when the restart is due
+        assert supervisor.check() is None and "sleeper" not in supervisor.pending and node.alive()
+        reason = supervisor.run()  # the restarted process exits again: one more than the policy allows
+        assert reason.startswith("sleeper exited (exit code 3); restarted 1 times within 60 s already: stopping")
+    finally:
+        system.stop()
+
+
+def test_the_supervisor_does_not_sleep_when_a_node_exited_since_its_last_look(tmp_path):
+    system = _crashing_system(tmp_path)
+    supervisor = Supervisor(system, RespawnPolicy(), lambda _m: None)
+    system.start()
+    system.nodes["crasher"].process.wait()
+    started = time.monotonic()
+    supervisor.wait()  # nothing pending and no running node to wait for: it would otherwise sleep for ever
+    assert time.monotonic() - started < 1.0
+    system.stop()
+
+
+def test_stop_escalates_to_sigterm_after_the_timeout_and_returns_once_the_node_exited(tmp_path):
+    code = (
+        "import signal, time; signal.signal(signal.SIGINT, signal.SIG_IGN); print('ready', flush=True); time.sleep(60)"
+    )
+    system = _one_process_system(tmp_path, "stubborn", code)
+    system.start()
+    wait_for(lambda: "ready" in (tmp_path / "stubborn.log").read_text(), 30, "the process to ignore SIGINT")
+    started = time.monotonic()
+    codes = system.stop(timeout=1.0)
+    elapsed = time.monotonic() - started
+    assert codes == {"stubborn": -signal.SIGTERM}
+    assert 1.0 <= elapsed < 4.0, elapsed  # SIGINT's whole timeout, then SIGTERM ends it well within its 5 s
 
 
 # ================================================ 2. parent-death signal, no ROS
