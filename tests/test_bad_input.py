@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from action_msgs.msg import GoalStatus
 from geometry_msgs.msg import Point
 from nodesys import node_system
 from reliability_helpers import wait_for, write_teacher_demos
@@ -35,7 +36,7 @@ from symlearn_msgs.msg import RolloutResult
 from symlearn_msgs.srv import DeleteDemo, EvaluateRollout, LearningStatus, ListDemos, ResetSim, StartLearning
 from symlearn_ros.demo_motion import DemoArrays
 from symlearn_ros.demos import DemoStore
-from symlearn_ros.nodes.common import CONTROL_QOS, IMAGE_QOS, sec_to_time
+from symlearn_ros.nodes.common import CONTROL_QOS, IMAGE_QOS, sec_to_time, wait_future
 from symlearn_ros.promp import ProMP
 from symlearn_ros.robot.model import DualArmModel
 from symlearn_ros.ros_client import RosError
@@ -209,6 +210,38 @@ def test_sim_reset_and_demonstrate_refuse_bad_requests_and_leave_the_arms(system
         t0 = client.sim_time()
         wait_for(lambda: client.sim_time() > t0 + 0.2, 60, "the sim clock to advance")
         assert np.max(np.abs(watch.q() - q0)) < 0.01, "a refused reset moved the arms"
+    finally:
+        watch.close()
+    assert nodes.dead() == []
+
+
+def test_a_demonstration_canceled_midway_ends_as_canceled_and_the_teacher_lets_go(system):
+    nodes, client, data = system
+    demonstrate = client.wait_for_action_server(Demonstrate, "/sim_bridge/demonstrate")
+    progress: list[float] = []
+    handle = wait_future(
+        demonstrate.send_goal_async(
+            Demonstrate.Goal(task="path_plane", seed=0, index=0, count=2),
+            feedback_callback=lambda msg: progress.append(msg.feedback.progress),
+        ),
+        30,
+        "the goal",
+        RosError,
+    )
+    assert handle.accepted
+    wait_for(lambda: progress and progress[-1] > 0.0, 60, "the demonstration to be under way")
+    wait_future(handle.cancel_goal_async(), 30, "the cancel request", RosError)
+    response = wait_future(handle.get_result_async(), 30, "the result", RosError)
+    assert response.status == GoalStatus.STATUS_CANCELED and response.result.message == "canceled"
+    assert 0.0 < progress[-1] < 1.0
+    # The teacher has let go: a reset takes the arms home and they stay there (held by their executors).
+    reset = _call(client, ResetSim, "/sim_bridge/reset", ResetSim.Request())
+    assert reset.success and reset.message == "arms at home", reset.message
+    watch = JointWatch(client)
+    try:
+        t0 = client.sim_time()
+        wait_for(lambda: client.sim_time() > t0 + 0.5, 60, "the sim clock to advance")
+        assert np.max(np.abs(watch.q() - MODEL.home())) < 0.05
     finally:
         watch.close()
     assert nodes.dead() == []

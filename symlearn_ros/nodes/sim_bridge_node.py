@@ -108,6 +108,8 @@ PARAMS = [
     Param("task", "", "task whose scene is loaded at start (e.g. towel_fold)"),
     Param("robot_dir", "", "folder with baxter_dual_arm.urdf/.yaml (default: installed share/symlearn_ros/urdf)"),
 ]
+#: Wall time [s] between two feedback messages of a demonstration (and two looks for a cancel request).
+FEEDBACK_PERIOD = 0.05
 
 
 class SimCamera:
@@ -176,10 +178,18 @@ class Demonstrations:
     ----------
     sim : SimBridge
         The simulator node: its world, lock and callback group.
+
+    Attributes
+    ----------
+    ended : threading.Event
+        Clear while a demonstration runs; the simulation loop sets it at the step the demonstration ends
+        (or a reset ends it), and the goal returns at once.
     """
 
     def __init__(self, sim: SimBridge) -> None:
         self.sim = sim
+        self.ended = threading.Event()
+        self.ended.set()
         self.server = ActionServer(
             sim,
             Demonstrate,
@@ -195,6 +205,7 @@ class Demonstrations:
         try:
             with sim.lock:
                 duration = sim.world.begin_demonstration(g.task, g.seed, g.index, g.count)
+                self.ended.clear()
         except ValueError as exc:
             result.success, result.message = False, f"demonstration refused: {exc}"
             goal_handle.abort()
@@ -203,7 +214,7 @@ class Demonstrations:
             f"teacher demonstrates {g.task} #{g.index} of {g.count} (seed {g.seed}), {duration:.1f} s"
         )
         feedback = Demonstrate.Feedback()
-        while sim.world.teaching and sim.running:
+        while sim.running:
             if goal_handle.is_cancel_requested:
                 with sim.lock:
                     sim.world.end_demonstration()
@@ -212,7 +223,8 @@ class Demonstrations:
                 return result
             feedback.progress = sim.world.teaching_progress
             goal_handle.publish_feedback(feedback)
-            time.sleep(0.05)
+            if self.ended.wait(FEEDBACK_PERIOD):
+                break
         goal_handle.succeed()
         slipped = sim.world.scene is not None and bool(sim.world.scene.towel.slipped.any())
         result.success, result.duration = True, duration
@@ -222,7 +234,8 @@ class Demonstrations:
         return result
 
     def destroy(self) -> None:
-        """Destroy the action server."""
+        """Wake a goal in progress (the simulation has stopped) and destroy the action server."""
+        self.ended.set()
         self.server.destroy()
 
 
@@ -374,6 +387,8 @@ class SimBridge(RtLoopNode):
                 hold = self.world.hold_torques() if any(stale) else None
                 taus = [hold[i] if stale[i] else self.commands[i] for i in range(2)]
                 self.applied = list(self.world.step_arms(taus[0], taus[1]))  # the cloth: in _publish_state
+                if not self.world.teaching and not self.demonstrations.ended.is_set():
+                    self.demonstrations.ended.set()  # the demonstration's goal returns at once
             self.steps += 1
 
     # ------------------------------------------------------------ services
