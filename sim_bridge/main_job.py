@@ -36,7 +36,8 @@ from symlearn_ros.run import mean_ci95
 FULL = (5, 3, 10, 10)
 QUICK = (3, 2, 4, 4)
 STRATEGIES = ("RSL", "DL")
-SERVICES = ("/learner/start_learning", "/demo_recorder/start", "/sim_bridge/reset", "/reward_evaluator/evaluate")
+#: Longest wait [s] for a node's service at start between two checks that no node exited.
+START_CHECK_PERIOD = 1.0
 #: How long the lockstep sim waits for a late command before it holds the arm [s, wall]: a hold makes
 #: a run depend on the machine's load, and on a loaded 2-core machine an executor can be descheduled
 #: for more than the node's default 0.5 s. Same seed, same table needs no hold; an executor that died
@@ -57,18 +58,34 @@ class Progress:
 
 
 def _wait_for_services(client, system: NodeSystem, timeout: float = 120.0) -> None:
+    """Wait until every node's service the main job calls is available, and fail early if a node exits first.
+
+    Each service is waited for with its client's ``wait_for_service``, at most :data:`START_CHECK_PERIOD` at a
+    time: between two waits the nodes are checked for one that exited (its log tail is the error).
+    """
+    from std_srvs.srv import Trigger
+
+    from symlearn_msgs.srv import EvaluateRollout, ResetSim, StartLearning
+
+    services = {
+        "/learner/start_learning": StartLearning,
+        "/demo_recorder/start": Trigger,
+        "/sim_bridge/reset": ResetSim,
+        "/reward_evaluator/evaluate": EvaluateRollout,
+    }
     deadline = time.monotonic() + timeout
-    while True:
-        names = dict(client.node.get_service_names_and_types())
-        missing = [s for s in SERVICES if s not in names]
-        if not missing:
-            return
-        dead = system.dead()
-        if dead:
-            raise RuntimeError(f"{', '.join(dead)} exited at start:\n" + "\n".join(system.log_tail(d) for d in dead))
-        if time.monotonic() > deadline:
-            raise RuntimeError(f"services {missing} did not come up within {timeout:.0f} s")
-        time.sleep(0.2)
+    for name, srv_type in services.items():
+        probe = client.node.create_client(srv_type, name)
+        try:
+            while not probe.wait_for_service(timeout_sec=min(START_CHECK_PERIOD, deadline - time.monotonic())):
+                dead = system.dead()
+                if dead:
+                    tails = "\n".join(system.log_tail(d) for d in dead)
+                    raise RuntimeError(f"{', '.join(dead)} exited at start:\n{tails}")
+                if time.monotonic() >= deadline:
+                    raise RuntimeError(f"service {name} did not come up within {timeout:.0f} s")
+        finally:
+            client.node.destroy_client(probe)
 
 
 def flat_towel_slope() -> float:
