@@ -159,6 +159,8 @@ class ClockFollower:
     min_period : float
         Shortest wall time [s] from one wait for ``/clock`` to the next: 0 wakes for every message; more
         hands over what came meanwhile, in order, at fewer wake-ups (each costs the thread's wake and wait).
+        The sleep of ``min_period`` after each batch is this rate limit, not a poll: the wait itself blocks
+        on the subscription and ends when a message comes.
     """
 
     def __init__(
