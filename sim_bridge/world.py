@@ -67,6 +67,8 @@ class SimWorld:
         self.seed = int(seed)
         self.camera_noise = bool(camera_noise)
         self.time = 0.0
+        #: Control periods since the last reset: the scene's own clock (its camera frames follow it).
+        self.steps_since_reset = 0
         self.task = ""
         self.scene: TowelScene | None = None
         self._plan: TeachPlan | None = None
@@ -153,6 +155,7 @@ class SimWorld:
         self.scene = scene
         self.task = task
         self._cloth_clock = 0.0
+        self.steps_since_reset = 0
         if self.scene is not None:
             self.scene.reset()
             what += ", towel flat, grippers open"
@@ -237,6 +240,7 @@ class SimWorld:
             for _ in range(self.substeps):
                 applied = self.arms.step(tau_left, tau_right, dt, self._tau_external)
         self.time += self.control_dt
+        self.steps_since_reset += 1
         self._cloth_clock += self.control_dt
         return applied
 

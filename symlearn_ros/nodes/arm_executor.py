@@ -11,14 +11,14 @@ joint reference with computed-torque control
 ``τ = M(q)(q̈_ref + K_d ė + K_p e) + h(q, q̇)`` on every ``/joint_states``
 message, publishing ``/<arm>_effort_controller/commands``. Between rollouts
 it holds the arm where it is. A rollout that releases what it holds at the
-end (``release_at_end``) carries it from its start: the executor closes the
-gripper (``/<arm>/gripper_command`` false) when the rollout starts and opens
-it (true) after the last point. The result reports the executed path, the
+end (``release_at_end``) carries it from its start: planning it, the executor
+sends the gripper's close for the start time and its open for the last point's
+(``/<arm>/gripper_command``, timed: :mod:`~symlearn_ros.nodes.gripper`); one
+that ends early opens it at once. The result reports the executed path, the
 tracking error and the trajectory's joint accelerations; a point the arm
 cannot reach or a reference above the joint limits is a failed result with
 the reason, and the arm keeps holding. The feedback's ``tracking_error`` is
-the end-effector distance [m] from the commanded point at the latest sample
-time.
+the end-effector distance [m] from the commanded point at the latest sample time.
 
 The same arm takes ``control_msgs/action/FollowJointTrajectory`` goals on
 ``/<arm>_arm_controller/follow_joint_trajectory``
@@ -41,7 +41,8 @@ from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.impl.rcutils_logger import RcutilsLogger
 from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Bool, Float64MultiArray
+from std_msgs.msg import Float64MultiArray
+from trajectory_msgs.msg import JointTrajectory
 
 from symlearn_msgs.action import ExecuteRollout
 from symlearn_msgs.msg import RolloutResult
@@ -57,6 +58,7 @@ from symlearn_ros.nodes.common import (
     time_to_sec,
 )
 from symlearn_ros.nodes.follow_joint_trajectory import FollowJointTrajectoryServer
+from symlearn_ros.nodes.gripper import gripper_command
 from symlearn_ros.nodes.rt_loop import FastTake, RtLoopNode
 from symlearn_ros.robot.model import ARMS, DualArmModel, find_robot_dir
 from symlearn_ros.robot.rollout_execution import ArmRolloutExecutor, RolloutOutcome, StartTooSoon
@@ -195,10 +197,9 @@ class ArmExecutor(RtLoopNode):
         self.state: tuple[float, np.ndarray, np.ndarray] | None = None
         self.state_wall = 0.0
         self.arm_states = ArmJointStates(arm, self.joint_names, self.get_logger())
-        self._grasp_at_start = False  # the current rollout carries what it releases at the end
 
         self.group = ReentrantCallbackGroup()
-        self.pub_gripper = self.create_publisher(Bool, f"/{arm}/gripper_command", 10)
+        self.pub_gripper = self.create_publisher(JointTrajectory, f"/{arm}/gripper_command", 10)
         self._server = ActionServer(
             self,
             ExecuteRollout,
@@ -237,7 +238,6 @@ class ArmExecutor(RtLoopNode):
                     continue
                 with self.lock:
                     tau = self.executor_core.command(t, *state)
-                    grasp = self.executor_core.take_start() and self._grasp_at_start
                     self.state = (t, state[0], state[1])
                     self.state_wall = time.monotonic()
                     if not self.state_arrived.is_set():
@@ -245,8 +245,6 @@ class ArmExecutor(RtLoopNode):
                     if self.executor_core.done or self.executor_core.failure or self.trajectories.ended():
                         self.finished.set()
                 self.pub_effort.publish(self.effort_codec.encode(tau))
-                if grasp:  # the gripper closes where the rollout starts, on what lies there
-                    self.pub_gripper.publish(Bool(data=False))
 
     # -------------------------------------------------------------- action
     def _check_goal(self, goal: ExecuteRollout.Goal) -> GoalResponse:
@@ -297,15 +295,15 @@ class ArmExecutor(RtLoopNode):
         except ValueError as exc:  # the path itself (IK, limits, workspace) or a malformed rollout
             return self._fail(goal_handle, result, str(exc), RolloutResult.FAILURE_PATH)
         stopped = self._track(goal_handle, result)
-        if stopped is not None:
-            return stopped
         with self.lock:
             failure = self.executor_core.failure
-            outcome = None if failure else self.executor_core.outcome()
+            outcome = None if failure or stopped is not None else self.executor_core.outcome()
+        if outcome is None and r.release_at_end:  # ended early: open now (this drops the pending open and close)
+            self.pub_gripper.publish(gripper_command(self.arm, True, 0.0))
+        if stopped is not None:
+            return stopped
         if outcome is None:  # the arm was moved away (simulator reset) during the rollout
             return self._fail(goal_handle, result, failure, RolloutResult.FAILURE_TRANSIENT)
-        if r.release_at_end:
-            self.pub_gripper.publish(Bool(data=True))
         _pack_outcome(result.result, outcome)
         goal_handle.succeed()
         self.get_logger().info(
@@ -336,7 +334,9 @@ class ArmExecutor(RtLoopNode):
         with self.lock:
             self.finished.clear()
             self.executor_core.begin(plan)
-            self._grasp_at_start = r.release_at_end
+        if r.release_at_end:  # carried from the start to the last point: the sim applies both at those sim times
+            self.pub_gripper.publish(gripper_command(self.arm, False, plan.sample_times[0]))
+            self.pub_gripper.publish(gripper_command(self.arm, True, plan.sample_times[-1]))
 
     def _track(self, goal_handle, result: ExecuteRollout.Result) -> ExecuteRollout.Result | None:
         """Publish feedback until the rollout is over (None), or cancel or abort it (its result)."""

@@ -6,7 +6,9 @@ torques on ``/left_effort_controller/commands`` and
 ``/right_effort_controller/commands``), holds the towel and renders the roof
 Kinect; publishes ``/joint_states``, ``/clock`` and ``/robot_description``; the
 camera topics come from the node ``sim_camera`` in the same process (on a DDS
-participant of its own, see :class:`SimCamera`).
+participant of its own, see :class:`SimCamera`). Resets, demonstration starts
+and gripper commands (timed, :mod:`~symlearn_ros.nodes.gripper`) take effect at
+a step boundary (:class:`StepEvents`), each logged with its step.
 
 Modes (parameter ``mode``):
 
@@ -18,7 +20,7 @@ Modes (parameter ``mode``):
   stall the clock and the other arm); an arm with no executor running is not
   waited for. A run is deterministic as long as no such hold happens (a
   hold needs a lost sample or a process stalled for ``command_timeout``;
-  each is logged).
+  each is logged; so is a gripper command that came after its time).
 * ``realtime``: steps on a wall-clock timer and uses the newest commands.
 
 In both modes a watchdog holds the arms (gravity compensation plus damping,
@@ -32,7 +34,9 @@ from __future__ import annotations
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import rclpy
@@ -45,7 +49,8 @@ from rclpy.parameter import Parameter
 from rclpy.time_source import USE_SIM_TIME_NAME
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState
-from std_msgs.msg import Bool, Float64MultiArray, String
+from std_msgs.msg import Float64MultiArray, String
+from trajectory_msgs.msg import JointTrajectory
 
 from sim_bridge.world import SimWorld
 from symlearn_msgs.action import Demonstrate
@@ -61,6 +66,7 @@ from symlearn_ros.nodes.common import (
     run_node,
     sec_to_time,
 )
+from symlearn_ros.nodes.gripper import read_gripper_command
 from symlearn_ros.nodes.rt_loop import FastTake, RtLoopNode
 from symlearn_ros.robot.model import ARMS, DualArmModel, find_robot_dir
 
@@ -169,6 +175,99 @@ class SimCamera:
         self.context.try_shutdown()
 
 
+class StepEvents:
+    """World changes the simulation loop applies at a step boundary, never when their request arrives.
+
+    A reset, a demonstration's start and a gripper's opening or closing change what every later step
+    computes. Applied when a service call or a message comes (wall time), one would land while the loop
+    waits for the commands answering a state, the next while it integrates, and two runs of one seed would
+    differ by a step there. The loop therefore applies them all at one point, :meth:`apply`, just before it
+    publishes a state (the last step integrated): that state is the first to show the change, and the
+    commands the lockstep then waits for answer it. A service call waits until its change is applied and
+    answers with its result. A gripper command carries the sim time it takes effect at (the executors send
+    a rollout's close and open when they plan it, ahead of time) and is applied at the first boundary whose
+    state is that late, in time order; an arm's newer command drops its pending ones due after it, and a
+    change (each one resets the world) drops them all: they were meant for the scene it replaced.
+
+    Parameters
+    ----------
+    sim : SimBridge
+        The simulator node: its world, log and step count.
+    """
+
+    def __init__(self, sim: SimBridge) -> None:
+        self.sim = sim
+        self._lock = threading.Lock()
+        self._changes: list[tuple[Callable[[], tuple[Any, str]], list, threading.Event]] = []
+        self._grippers: list[tuple[int, int, str, bool]] = []  # (due [ns], arrival, arm, open), due order
+        self._arrivals = 0
+
+    def call(self, change: Callable[[], tuple[Any, str]]) -> Any:
+        """Have the loop apply ``change`` (it returns its result and a log line); wait, return the result.
+
+        Raises
+        ------
+        ValueError
+            What ``change`` raised (the world is left as it was), or the simulation stopped first.
+        """
+        box: list = []
+        done = threading.Event()
+        with self._lock:
+            self._changes.append((change, box, done))
+        while not done.wait(0.1):
+            if not self.sim.running:
+                raise ValueError("the simulation stopped")
+        if isinstance(box[0], ValueError):
+            raise box[0]
+        return box[0]
+
+    def schedule_gripper(self, arm: str, msg: JointTrajectory) -> None:
+        """Queue a gripper command taken by the loop (a malformed or late one is logged)."""
+        try:
+            open_, due = read_gripper_command(arm, msg)
+        except ValueError as exc:
+            self.sim.get_logger().warning(f"ignored a gripper command: {exc}", throttle_duration_sec=5.0)
+            return
+        now = int(round(self.sim.world.time * 1e9))
+        if 0 < due <= now + 1:  # its step is past: applied late, at the next one (a run then depends on the load)
+            self.sim.get_logger().warning(
+                f"{arm} gripper command for t = {due * 1e-9:.3f} s came late (t = {now * 1e-9:.3f} s)"
+            )
+        with self._lock:
+            self._arrivals += 1
+            self._grippers = [g for g in self._grippers if g[2] != arm or g[0] <= due]
+            self._grippers.append((due, self._arrivals, arm, open_))
+            self._grippers.sort()
+
+    def apply(self) -> None:
+        """Apply the queued changes, then the gripper commands due by the current state (loop thread)."""
+        sim, world = self.sim, self.sim.world
+        now = int(round(world.time * 1e9))
+        lines = []
+        with self._lock, sim.lock:
+            changes, self._changes = self._changes, []
+            for change, box, done in changes:
+                try:
+                    result, line = change()
+                    self._grippers = []
+                    lines.append(line)
+                except ValueError as exc:
+                    result = exc
+                box.append(result)
+                done.set()
+            while self._grippers and self._grippers[0][0] <= now + 1:  # stamps are rounded to the ns
+                _, _, arm, open_ = self._grippers.pop(0)
+                if open_:
+                    world.open_gripper(arm)
+                    lines.append(f"{arm} gripper opened")
+                else:
+                    lines.append(f"{arm} gripper closed on {world.close_gripper(arm)} cloth particles")
+        for line in lines:
+            sim.get_logger().info(
+                f"{line} at step {sim.steps} (t = {world.time:.3f} s, {world.steps_since_reset} steps after the reset)"
+            )
+
+
 class Demonstrations:
     """The simulator's action ``~/demonstrate``: the scripted teacher moves the arms through one demonstration.
 
@@ -192,21 +291,22 @@ class Demonstrations:
     def _execute(self, goal_handle) -> Demonstrate.Result:
         sim, g = self.sim, goal_handle.request
         result = Demonstrate.Result()
+
+        def begin() -> tuple[float, str]:
+            duration = sim.world.begin_demonstration(g.task, g.seed, g.index, g.count)
+            return duration, f"teacher demonstrates {g.task} #{g.index} of {g.count} (seed {g.seed}), {duration:.1f} s,"
+
         try:
-            with sim.lock:
-                duration = sim.world.begin_demonstration(g.task, g.seed, g.index, g.count)
+            duration = sim.events.call(begin)
         except ValueError as exc:
             result.success, result.message = False, f"demonstration refused: {exc}"
             goal_handle.abort()
             return result
-        sim.get_logger().info(
-            f"teacher demonstrates {g.task} #{g.index} of {g.count} (seed {g.seed}), {duration:.1f} s"
-        )
         feedback = Demonstrate.Feedback()
         while sim.world.teaching and sim.running:
             if goal_handle.is_cancel_requested:
                 with sim.lock:
-                    sim.world.end_demonstration()
+                    sim.world.end_demonstration()  # the arms take the executors' commands again from the next step
                 goal_handle.canceled()
                 result.message = "canceled"
                 return result
@@ -245,11 +345,8 @@ class SimBridge(RtLoopNode):
         self.pub_description = self.create_publisher(String, "/robot_description", LATCHED_QOS)
         self.pub_description.publish(String(data=(Path(robot_dir) / "baxter_dual_arm.urdf").read_text()))
         self.camera = SimCamera(self.get_namespace(), self.context.get_domain_id())
-        for arm in ARMS:
-            self.create_subscription(
-                Bool, f"/{arm}/gripper_command", lambda m, a=arm: self._on_gripper(a, m), 10, callback_group=self.group
-            )
         self.create_service(ResetSim, "~/reset", self._on_reset, callback_group=self.group)
+        self.events = StepEvents(self)
         self.demonstrations = Demonstrations(self)
 
         # The control path lives on a hidden node that no executor spins (see rt_loop).
@@ -260,13 +357,16 @@ class SimBridge(RtLoopNode):
             )
             for arm in ARMS
         ]
+        # The gripper commands are taken by the loop too (not an executor thread), beside the effort commands.
+        grippers = [
+            self.rt_node.create_subscription(JointTrajectory, f"/{arm}/gripper_command", lambda _m: None, 10)
+            for arm in ARMS
+        ]
         self.effort_codec = Float64ArrayCodec(7)
         self.state_codec = JointStateCodec(self.model.joint_names)
-        self.fast = FastTake(self.rt_node, self.cmd_subs)
+        self.fast = FastTake(self.rt_node, self.cmd_subs + grippers)
         self.commands = [np.zeros(7), np.zeros(7)]
         self.command_time = [-np.inf, -np.inf]
-        self.resets = 0  # resets of the world so far
-        self._answered_resets = 0  # resets before the state the next commands answer (see _run_loop)
         self.applied = [np.zeros(7), np.zeros(7)]
         self.steps = 0
         self.holds = 0
@@ -284,8 +384,6 @@ class SimBridge(RtLoopNode):
         their commands, and before the images of that step are rendered.
         """
         w = self.world
-        with self.lock:
-            self._answered_resets = self.resets
         stamp = sec_to_time(w.time)
         self.pub_joints.publish(
             self.state_codec.encode(stamp.sec, stamp.nanosec, w.arms.q, w.arms.dq, np.concatenate(self.applied))
@@ -297,7 +395,7 @@ class SimBridge(RtLoopNode):
             w.step_scene()
         if w.scene is not None:
             cam_period = max(1, round(1.0 / (self.p["camera_rate"] * w.control_dt)))
-            if self.steps % cam_period == 0:
+            if w.steps_since_reset % cam_period == 0:  # the frames (and their noise) follow the scene's reset
                 self._publish_images(stamp)
 
     def _publish_images(self, stamp: Time) -> None:
@@ -309,6 +407,9 @@ class SimBridge(RtLoopNode):
         """Take queued commands; returns which arms sent one."""
         got = [False, False]
         for index, raw in self.fast.take(timeout):
+            if index >= len(ARMS):
+                self.events.schedule_gripper(ARMS[index - len(ARMS)], raw)
+                continue
             data = self.effort_codec.decode(raw)
             if data.shape != (7,) or not np.all(np.isfinite(data)):
                 self.get_logger().warning(
@@ -358,6 +459,7 @@ class SimBridge(RtLoopNode):
         self._waiting = [True, True]
         self._late = [False, False]
         while self.running:
+            self.events.apply()
             self._publish_state()
             if lockstep:
                 self._wait_lockstep()
@@ -369,37 +471,28 @@ class SimBridge(RtLoopNode):
                 self._take_commands(max(delay, 0.0))
             with self.lock:
                 stale = [self.world.time - self.command_time[i] > self.p["watchdog_timeout"] for i in range(2)]
-                if self._answered_resets != self.resets:  # the commands answer a state from before a reset:
-                    stale = [True, True]  # the arms rest where the reset put them until they answer the new one
                 hold = self.world.hold_torques() if any(stale) else None
                 taus = [hold[i] if stale[i] else self.commands[i] for i in range(2)]
                 self.applied = list(self.world.step_arms(taus[0], taus[1]))  # the cloth: in _publish_state
             self.steps += 1
 
     # ------------------------------------------------------------ services
-    def _on_gripper(self, arm: str, msg: Bool) -> None:
-        """``data`` true opens the gripper (what it holds falls), false closes it where it is (pinching the cloth)."""
-        with self.lock:
-            if msg.data:
-                self.world.open_gripper(arm)
-                what = "opened"
-            else:
-                what = f"closed on {self.world.close_gripper(arm)} cloth particles"
-        self.get_logger().info(f"{arm} gripper {what}")
-
     def _on_reset(self, request: ResetSim.Request, response: ResetSim.Response) -> ResetSim.Response:
+        """Reset the world at the loop's next step boundary (:class:`StepEvents`); answer once it is done."""
         q = list(request.joint_positions) or None
+
+        def reset() -> tuple[str, str]:
+            what = self.world.reset(request.task, request.seed, request.demo_index, request.demo_count, q)
+            self.command_time = [-np.inf, -np.inf]  # hold until fresh commands for the new state arrive
+            return what, f"reset ({request.task or 'no task'}): {what},"
+
         try:
-            with self.lock:
-                what = self.world.reset(request.task, request.seed, request.demo_index, request.demo_count, q)
-                self.command_time = [-np.inf, -np.inf]  # hold until fresh commands for the new state arrive
-                self.resets += 1
+            response.message = self.events.call(reset)
         except ValueError as exc:
             response.success, response.message = False, f"reset refused: {exc}"
             self.get_logger().warning(response.message)
             return response
-        response.success, response.message = True, what
-        self.get_logger().info(f"reset ({request.task or 'no task'}): {what}")
+        response.success = True
         return response
 
     def close(self) -> None:
