@@ -4,7 +4,10 @@
 :class:`RolloutBackend` (the learner node fills it with ROS calls, tests with
 fakes): it waits while the robot's clock is silent (a rollout sent then would
 only fail), resets the scene if the task has one, sends both arms' goals with
-one common start time, waits for both results and has them scored. When one
+one common start time, waits for both results and has them scored. After a
+reset both times are counted from the reset's own sim time (the approach
+begins halfway to the start), never from when the learner read the clock,
+so that a run repeats step for step (docs/design.md section 7). When one
 arm fails (refused, aborted, or no result ``result_grace`` sim seconds after
 the last sample, i.e. an executor that died or hangs), the other arm's goal is
 cancelled at once so that it holds instead of executing its half alone. The :class:`Failure` kind decides about a second
@@ -119,6 +122,7 @@ class ArmGoal:
     positions: np.ndarray
     orientation: np.ndarray
     release_at_end: bool
+    motion_start: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -162,8 +166,8 @@ class GoalInFlight:
 class RolloutBackend(Protocol):
     """The robot's side of a rollout; every method raises :class:`RolloutFailed` when it cannot answer."""
 
-    def reset(self, task: str, seed: int) -> None:
-        """Put the scene in the task's initial state."""
+    def reset(self, task: str, seed: int) -> float:
+        """Put the scene in the task's initial state; return the sim time [s] of its first state."""
 
     def send_goal(self, goal: ArmGoal) -> GoalInFlight:
         """Send one arm's goal to its executor."""
@@ -242,17 +246,20 @@ class DualArmRollouts:
             With the kind of the first failure; the goals sent are cancelled first.
         """
         self._wait_for_robot()
+        motion_start = 0.0  # without a reset: the approach begins when the goal arrives
         if request.reset_scene:
-            self.backend.reset(request.task, request.seed)
+            reset_time = self.backend.reset(request.task, request.seed)
             self._wait_sim_time(0.05, self.settings.service_timeout)  # the executors see the reset pose first
-        now = self.clock.now
-        if now is None:
-            raise RolloutFailed(NO_CLOCK)
-        start = now + approach
+            motion_start, start = reset_time + 0.5 * approach, reset_time + approach
+        else:
+            now = self.clock.now
+            if now is None:
+                raise RolloutFailed(NO_CLOCK)
+            start = now + approach
         goals: dict[str, GoalInFlight] = {}
         try:
             for arm, path in (("left", request.left), ("right", request.right)):
-                goals[arm] = self.backend.send_goal(self._goal(request, arm, path, start))
+                goals[arm] = self.backend.send_goal(self._goal(request, arm, path, start, motion_start))
             self._wait_accepted(goals)
             results = self._wait_results(goals, start + request.duration + self.settings.result_grace)
         except RolloutFailed:
@@ -260,7 +267,7 @@ class DualArmRollouts:
             raise
         return self.backend.evaluate(request.task, results["left"], results["right"])
 
-    def _goal(self, request: RolloutRequest, arm: str, path: np.ndarray, start: float) -> ArmGoal:
+    def _goal(self, request: RolloutRequest, arm: str, path: np.ndarray, start: float, motion_start: float) -> ArmGoal:
         bounds = self.settings.bounds
         positions = np.clip(path, *bounds) if bounds is not None else np.asarray(path, dtype=float)
         return ArmGoal(
@@ -271,6 +278,7 @@ class DualArmRollouts:
             positions,
             np.asarray(request.orientation[arm]),
             request.release_at_end,
+            motion_start,
         )
 
     def _wait_for_robot(self) -> None:

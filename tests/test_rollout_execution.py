@@ -113,3 +113,28 @@ def test_a_reset_during_a_rollout_aborts_it_and_the_arm_holds_where_it_was_put(m
         t += DT_CONTROL
     assert not ex.active and "reset" in ex.failure
     assert np.max(np.abs(sim.arm_state("left")[0] - q_new)) < 1e-3
+
+
+def test_an_approach_planned_from_the_hold_point_commands_exactly_the_hold_until_it_begins(model):
+    # What makes a rollout after a reset repeat step for step: whenever the goal arrives (wall time), the plan
+    # made from the hold point at the goal's motion start is the same, and before that instant it commands
+    # the very torques the hold does, so the step at which it was switched in changes nothing.
+    sim = DualArmSim(model)
+    core, reference = ArmRolloutExecutor(model, "left"), ArmRolloutExecutor(model, "left")
+    _run(model, sim, {"left": core, "right": ArmRolloutExecutor(model, "right")}, 0.1)
+    hold = core.hold_position
+    assert hold is not None
+    q, dq = sim.arm_state("left")
+    motion_start = sim.time + 0.3
+    left, _ = _paths()
+    plan = core.plan(left, 0.025, motion_start + 2.0, motion_start, hold)
+    again = core.plan(left, 0.025, motion_start + 2.0, motion_start, hold)
+    np.testing.assert_array_equal(
+        plan.approach.reference.evaluate(motion_start + 0.2)[0],
+        again.approach.reference.evaluate(motion_start + 0.2)[0],
+    )
+    reference.command(sim.time - DT_CONTROL, hold, np.zeros(7))  # latches the same hold point
+    tau_hold = reference.command(sim.time, q, dq)
+    core.begin(plan)
+    assert core.hold_position is None and core.active
+    np.testing.assert_array_equal(core.command(sim.time, q, dq), tau_hold)

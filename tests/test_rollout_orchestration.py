@@ -69,6 +69,7 @@ class FakeRobot:
         self.cancelled: list[tuple[int, str]] = []
         self.cancel_times: dict[tuple[int, str], float] = {}
         self.resets: list[tuple[str, int]] = []
+        self.reset_times: list[float] = []
         self.evaluated = 0
         self._running = ticking
         self._ticker = threading.Thread(target=self._tick, daemon=True)
@@ -89,8 +90,11 @@ class FakeRobot:
     def attempts(self) -> int:
         return len(self.goals) // 2
 
-    def reset(self, task: str, seed: int) -> None:
+    def reset(self, task: str, seed: int) -> float:
         self.resets.append((task, seed))
+        now = self.clock.now
+        self.reset_times.append(now)
+        return now
 
     def send_goal(self, goal: ArmGoal) -> GoalInFlight:
         attempt = len(self.goals) // 2
@@ -170,7 +174,12 @@ def test_a_rollout_is_sent_to_both_arms_with_one_start_time_and_scored(robot, ca
     assert score == Score(-2.5, {"path": -2.5}, {})
     left, right = fake.goals
     assert (left.arm, right.arm) == ("left", "right") and left.start_time == right.start_time
-    assert left.start_time == pytest.approx(fake.sent_at[0] + 0.5, abs=0.05)  # the approach time after a reset
+    # After a reset both times count from the reset's own sim time, not from when the goals were sent (the
+    # clock has moved on by then): a run repeats step for step. The approach begins halfway to the start.
+    (reset_time,) = fake.reset_times
+    assert fake.sent_at[0] > reset_time
+    assert left.start_time == right.start_time == reset_time + 0.5  # the approach time after a reset
+    assert left.motion_start == right.motion_start == reset_time + 0.25
     assert fake.resets == [("path_plane", 3)] and fake.cancelled == []
     assert np.all(left.positions <= bounds[1]) and left.positions[-1, 0] == 0.65  # clipped into the workspace
 
@@ -181,6 +190,7 @@ def test_a_transient_failure_is_tried_once_more_and_the_other_arm_is_cancelled(r
         score = rollouts(fake).score(request())
     assert score is not None and score.reward == -1.0
     assert fake.attempts == 2 and fake.evaluated == 1
+    assert all(g.motion_start == 0.0 for g in fake.goals)  # no reset: each arm begins its approach on arrival
     # The right arm, still approaching its start, is cancelled at once (it holds instead of running its half alone).
     assert (0, "right") in fake.cancelled and fake.cancel_times[0, "right"] < fake.goals[1].start_time
     assert "rollout r-i0000-r000 attempt 1 failed: left arm: no /joint_states for 5.0 s: rollout aborted" in caplog.text

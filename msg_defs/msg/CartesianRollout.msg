@@ -1,6 +1,9 @@
 # One arm's end-effector trajectory of one rollout, in the robot base frame
 # (header.frame_id, REP 103: metres). Both arms of a rollout carry the same
 # rollout_id and the same start_time, so they start at the same instant.
+# header.stamp: when the approach to the first point begins (sim time); until
+# then the arm holds where it is. Zero, or a time already past when the goal is
+# planned: at once, from the measured state.
 std_msgs/Header header
 string rollout_id
 # "left" or "right"

@@ -323,10 +323,17 @@ class ArmExecutor(RtLoopNode):
         return True
 
     def _begin(self, r) -> None:
-        """Plan the CartesianRollout ``r`` from the current state and start it (raises ValueError, StartTooSoon)."""
+        """Plan the CartesianRollout ``r`` and start it (raises ValueError, StartTooSoon).
+
+        From the hold point at ``r.header.stamp`` if that is still to come, else from the current state.
+        """
         rotation = _rotation(r.orientation) if r.use_orientation else self.home_rotation
         with self.lock:
             t_now, q_now, _ = self.state
+            hold = self.executor_core.hold_position
+        from_hold = hold is not None and time_to_sec(r.header.stamp) > t_now
+        if from_hold:  # from the hold point at the goal's time: the same plan whenever the goal arrived
+            t_now, q_now = time_to_sec(r.header.stamp), hold
         # Plan (IK of every point) outside the lock: the control loop keeps answering meanwhile.
         plan = self.executor_core.plan(
             points_to_array(r.positions), r.dt, time_to_sec(r.start_time), t_now, q_now, rotation
@@ -334,6 +341,12 @@ class ArmExecutor(RtLoopNode):
         with self.lock:
             self.finished.clear()
             self.executor_core.begin(plan)
+            late = from_hold and self.state[0] > t_now  # a step past the approach's start was held
+        if late:
+            self.get_logger().warning(
+                f"rollout {r.rollout_id!r} planned after its approach was to begin ({t_now:.3f} s): "
+                "a run with this seed may not repeat step for step"
+            )
         if r.release_at_end:  # carried from the start to the last point: the sim applies both at those sim times
             self.pub_gripper.publish(gripper_command(self.arm, False, plan.sample_times[0]))
             self.pub_gripper.publish(gripper_command(self.arm, True, plan.sample_times[-1]))

@@ -23,7 +23,7 @@ from symlearn_msgs.action import ExecuteRollout
 from symlearn_msgs.msg import CartesianRollout, RolloutResult
 from symlearn_msgs.srv import EvaluateRollout, ResetSim
 from symlearn_ros.nodes.action_client import ThreadSafeActionClient
-from symlearn_ros.nodes.common import array_to_points, sec_to_time, wait_future
+from symlearn_ros.nodes.common import array_to_points, sec_to_time, time_to_sec, wait_future
 from symlearn_ros.robot.model import ARMS
 from symlearn_ros.rollout_orchestration import ArmGoal, ArmResult, Failure, GoalInFlight, RolloutFailed, Score
 
@@ -43,6 +43,7 @@ def goal_message(goal: ArmGoal) -> ExecuteRollout.Goal:
         release_at_end=goal.release_at_end,
     )
     msg.rollout.header.frame_id = "base"
+    msg.rollout.header.stamp = sec_to_time(goal.motion_start)
     return msg
 
 
@@ -121,11 +122,12 @@ class RosRolloutBackend:
         self.reset_client = node.create_client(ResetSim, "/sim_bridge/reset", callback_group=group)
         self.reward_client = node.create_client(EvaluateRollout, "/reward_evaluator/evaluate", callback_group=group)
 
-    def reset(self, task: str, seed: int) -> None:
-        """Reset the sim to the task's initial state."""
+    def reset(self, task: str, seed: int) -> float:
+        """Reset the sim to the task's initial state; return the sim time of its first state [s]."""
         reset = self._call(self.reset_client, ResetSim.Request(task=task, seed=seed), "/sim_bridge/reset")
         if not reset.success:
             raise RolloutFailed(f"reset refused: {reset.message}")
+        return time_to_sec(reset.stamp)
 
     def send_goal(self, goal: ArmGoal) -> GoalInFlight:
         """Send a goal to the arm's executor."""

@@ -496,18 +496,18 @@ class SimBridge(RtLoopNode):
         """Reset the world at the loop's next step boundary (:class:`StepEvents`); answer once it is done."""
         q = list(request.joint_positions) or None
 
-        def reset() -> tuple[str, str]:
+        def reset() -> tuple[tuple[str, float], str]:
             what = self.world.reset(request.task, request.seed, request.demo_index, request.demo_count, q)
             self.command_time = [-np.inf, -np.inf]  # hold until fresh commands for the new state arrive
-            return what, f"reset ({request.task or 'no task'}): {what},"
+            return (what, self.world.time), f"reset ({request.task or 'no task'}): {what},"
 
         try:
-            response.message = self.events.call(reset)
+            response.message, reset_time = self.events.call(reset)
         except ValueError as exc:
             response.success, response.message = False, f"reset refused: {exc}"
             self.get_logger().warning(response.message)
             return response
-        response.success = True
+        response.success, response.stamp = True, sec_to_time(reset_time)
         return response
 
     def close(self) -> None:

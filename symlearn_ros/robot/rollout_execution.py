@@ -10,7 +10,8 @@ joint state:
   it back.
 * **approach**: a quintic joint motion
   (:class:`~symlearn_ros.robot.computed_torque.QuinticSegment`) from the
-  measured state when the rollout arrived to the reference's state at the
+  measured state when the rollout arrived (or from the hold point at a given
+  later time, see :attr:`ArmRolloutExecutor.hold_position`) to the reference's state at the
   rollout's first point, arriving exactly at the common start time (so both
   arms start together) with the rollout's own velocity and acceleration;
 * **track**: the cubic spline through the IK solution of every point, with
@@ -156,6 +157,17 @@ class ArmRolloutExecutor:
     def active(self) -> bool:
         """Whether a motion runs: a rollout approaching or tracking, or a joint trajectory not yet judged."""
         return self._track is not None or self._joint_run is not None
+
+    @property
+    def hold_position(self) -> np.ndarray | None:
+        """Joint positions (7,) [rad] the arm holds, or None (a motion runs, coming to rest, or not latched yet).
+
+        An approach planned from here at a time still to come is the same plan whenever it is made: until
+        its first instant it commands exactly this hold.
+        """
+        if self.active or self._stop is not None or self._hold_q is None:
+            return None
+        return self._hold_q.copy()
 
     def tracking_error(self) -> float:
         """End-effector distance [m] from the commanded point at the rollout's latest sample time (0 before it)."""
