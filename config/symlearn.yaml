@@ -72,6 +72,7 @@ reward_evaluator:
   ros__parameters:
     settle_time: 1.0              # [s, sim] towel: after the rollout's end, before the scoring frame
     image_timeout: 60.0           # [s, wall]
+    frame_window: 4.0             # [s, sim] frames kept for scoring
     save_images: true
     true_surface_seed: -1         # path tasks: -1 the design surface, >= 0 its perturbation (unknown surface)
 

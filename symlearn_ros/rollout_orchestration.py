@@ -7,7 +7,7 @@ only fail), resets the scene if the task has one, sends both arms' goals with
 one common start time, waits for both results and has them scored. After a
 reset both times are counted from the reset's own sim time (the approach
 begins halfway to the start), never from when the learner read the clock,
-so that a run repeats step for step (docs/design.md section 7). When one
+so that a run repeats step for step (docs/design.md section 6). When one
 arm fails (refused, aborted, or no result ``result_grace`` sim seconds after
 the last sample, i.e. an executor that died or hangs), the other arm's goal is
 cancelled at once so that it holds instead of executing its half alone. The :class:`Failure` kind decides about a second

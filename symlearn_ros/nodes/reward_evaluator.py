@@ -56,6 +56,13 @@ PARAMS = [
     Param("data_dir", "symlearn_data", "data directory; rollout images go to <data_dir>/rollouts"),
     Param("settle_time", 1.0, "towel: sim seconds after the rollout's end before the scoring frame", range=(0.0, 60.0)),
     Param("image_timeout", 60.0, "towel: wall seconds to wait for the scoring frame", range=(0.0, 3600.0)),
+    Param(
+        "frame_window",
+        4.0,
+        "towel: sim seconds of colour + depth frames kept for scoring (the scoring frame must still be there when "
+        "the learner asks: the sim runs on while a rollout's results travel)",
+        range=(0.2, 60.0),
+    ),
     Param("save_images", True, "towel: save the before/after colour frames and the video of every rollout"),
     Param(
         "true_surface_seed",
@@ -101,7 +108,7 @@ class RewardEvaluator(Node):
         self.rollout_dir = Path(self.p["data_dir"]) / "rollouts"
         self.lock = threading.Lock()
         self.frame_arrived = threading.Condition(self.lock)
-        self.frames: deque[tuple[float, np.ndarray, np.ndarray]] = deque(maxlen=4)
+        self.frames: deque[tuple[float, np.ndarray, np.ndarray]] = deque()  # the last frame_window sim seconds
         self.thumbnails: deque[tuple[float, np.ndarray]] = deque(maxlen=THUMBNAILS)
         self.pending_color: dict[float, np.ndarray] = {}
         self.K: np.ndarray | None = None
@@ -146,6 +153,8 @@ class RewardEvaluator(Node):
             rgb = self.pending_color.pop(t, None)
             if rgb is not None:
                 self.frames.append((t, rgb, depth))
+                while self.frames[0][0] < t - self.p["frame_window"]:
+                    self.frames.popleft()
                 self.frame_arrived.notify_all()
 
     def _frame_after(self, t: float) -> tuple[float, np.ndarray, np.ndarray]:
@@ -154,7 +163,13 @@ class RewardEvaluator(Node):
             frame = self.frame_arrived.wait_for(
                 lambda: next((f for f in self.frames if f[0] >= t), None), self.p["image_timeout"]
             )
+            dropped = frame is not None and frame is self.frames[0] and frame[0] > t + 0.5
         if frame is not None:
+            if dropped:  # the frames at t had left the window before the learner asked
+                self.get_logger().warning(
+                    f"the frame at t = {t:.2f} s was older than frame_window when asked for; scored the one at "
+                    f"{frame[0]:.2f} s (a run with this seed may not repeat)"
+                )
             return frame
         raise TimeoutError(
             f"no camera frame stamped after t = {t:.2f} s within {self.p['image_timeout']} s (is the towel scene "
