@@ -48,6 +48,9 @@ class RosClient:
         self._first_clock = threading.Event()
         self._clock: ClockFollower | None = None  # /clock is followed from the first sim_time() on
         self._clients: dict[tuple[str, str], Any] = {}
+        # Clients are made on first use, possibly by two threads at once (one per arm): rclpy's entity creation
+        # is not safe from several threads (seen: an action client whose handle was None at its first goal).
+        self._clients_lock = threading.Lock()
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
 
@@ -87,10 +90,11 @@ class RosClient:
         RosError
             If the service does not exist or does not answer within ``timeout``.
         """
-        key = (name, srv_type.__name__)
-        client = self._clients.get(key)
-        if client is None:
-            client = self._clients[key] = self.node.create_client(srv_type, name, callback_group=self.group)
+        with self._clients_lock:
+            key = (name, srv_type.__name__)
+            client = self._clients.get(key)
+            if client is None:
+                client = self._clients[key] = self.node.create_client(srv_type, name, callback_group=self.group)
         if not client.wait_for_service(timeout_sec=timeout):
             raise RosError(f"service {name} is not available (is the node running on this ROS_DOMAIN_ID?)")
         return self._wait(client.call_async(request), timeout, f"service {name}")
@@ -103,12 +107,13 @@ class RosClient:
         RosError
             If the server is not discovered within ``timeout`` [s].
         """
-        key = (name, action_type.__name__)
-        client = self._clients.get(key)
-        if client is None:
-            client = self._clients[key] = ThreadSafeActionClient(
-                self.node, action_type, name, callback_group=self.group
-            )
+        with self._clients_lock:
+            key = (name, action_type.__name__)
+            client = self._clients.get(key)
+            if client is None:
+                client = self._clients[key] = ThreadSafeActionClient(
+                    self.node, action_type, name, callback_group=self.group
+                )
         if not client.wait_for_server(timeout_sec=timeout):
             raise RosError(f"action server {name} is not available")
         return client
