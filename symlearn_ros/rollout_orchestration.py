@@ -113,7 +113,10 @@ class RolloutRequest:
 
 @dataclass(frozen=True)
 class ArmGoal:
-    """One arm's part of a rollout, as its executor gets it (positions [m] (N, 3), times [s], quaternion (4,))."""
+    """One arm's part of a rollout, as its executor gets it (positions [m] (N, 3), times [s], quaternion (4,)).
+
+    ``motion_start`` is when the approach to the first point begins (sim time; 0: when the goal arrives).
+    """
 
     rollout_id: str
     arm: str
