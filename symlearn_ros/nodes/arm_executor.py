@@ -323,10 +323,7 @@ class ArmExecutor(RtLoopNode):
         return True
 
     def _begin(self, r) -> None:
-        """Plan the CartesianRollout ``r`` and start it (raises ValueError, StartTooSoon).
-
-        From the hold point at ``r.header.stamp`` if that is still to come, else from the current state.
-        """
+        """Plan ``r`` from the hold point at ``r.header.stamp`` if still to come, else from now; start it."""
         rotation = _rotation(r.orientation) if r.use_orientation else self.home_rotation
         with self.lock:
             t_now, q_now, _ = self.state
