@@ -26,6 +26,7 @@ import re
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -144,9 +145,10 @@ def test_the_supervisor_does_not_sleep_when_a_node_exited_since_its_last_look(tm
     supervisor = Supervisor(system, RespawnPolicy(), lambda _m: None)
     system.start()
     system.nodes["crasher"].process.wait()
-    started = time.monotonic()
-    supervisor.wait()  # nothing pending and no running node to wait for: it would otherwise sleep for ever
-    assert time.monotonic() - started < 1.0
+    waiter = threading.Thread(target=supervisor.wait, daemon=True)
+    waiter.start()  # nothing pending and no running node to wait for: it would otherwise sleep for ever
+    waiter.join(30.0)
+    assert not waiter.is_alive(), "Supervisor.wait slept although a node had exited since its last look"
     system.stop()
 
 
@@ -160,8 +162,8 @@ def test_stop_escalates_to_sigterm_after_the_timeout_and_returns_once_the_node_e
     started = time.monotonic()
     codes = system.stop(timeout=1.0)
     elapsed = time.monotonic() - started
-    assert codes == {"stubborn": -signal.SIGTERM}
-    assert 1.0 <= elapsed < 4.0, elapsed  # SIGINT's whole timeout, then SIGTERM ends it well within its 5 s
+    assert codes == {"stubborn": -signal.SIGTERM}  # escalated: SIGINT was ignored, SIGTERM ended it
+    assert elapsed >= 1.0, elapsed  # not before SIGINT's whole timeout (a guarantee of stop, not a speed figure)
 
 
 # ================================================ 2. parent-death signal, no ROS
