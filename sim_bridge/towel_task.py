@@ -321,7 +321,7 @@ class TowelTask:
         """The towel scene at sim time 0: a rollout's outcome must not depend on the rollouts scored before it
         (the executors' references are evaluated at ``t - t0``, which rounds differently at other times)."""
         self.world.reset("towel_fold", rng=rng)
-        self.world.time = 0.0
+        self.world.restart_clock()
 
     def plan(self, left: object, right: object) -> None:
         """Check that the robot would execute a rollout (workspace, IK, joint limits) without executing it.

@@ -66,7 +66,7 @@ class SimWorld:
         self.teacher = Teacher(self.model)
         self.seed = int(seed)
         self.camera_noise = bool(camera_noise)
-        self.time = 0.0
+        self._clock_steps = 0  # control periods since the clock's start: time = steps * dt, never a running sum
         #: Control periods since the last reset: the scene's own clock (its camera frames follow it).
         self.steps_since_reset = 0
         self.task = ""
@@ -80,6 +80,19 @@ class SimWorld:
         self._home_inertia = np.concatenate(
             [np.diag(self.model.mass_matrix(a, self.model.config(a).home)) for a in ARMS]
         )
+
+    @property
+    def time(self) -> float:
+        """Sim time [s]: the control periods since the clock's start times ``control_dt``.
+
+        A product, not a running sum: a sum of 2 ms steps drifts by tens of nanoseconds over an hour, so the
+        stamps of the same step after a reset, and the executors' commands, would depend on when it came.
+        """
+        return self._clock_steps * self.control_dt
+
+    def restart_clock(self) -> None:
+        """Start the sim clock again from 0 (ROS-free rollouts; a node's clock only goes forward)."""
+        self._clock_steps = 0
 
     # ------------------------------------------------------------------ reset
     def reset(
@@ -239,7 +252,7 @@ class SimWorld:
         else:
             for _ in range(self.substeps):
                 applied = self.arms.step(tau_left, tau_right, dt, self._tau_external)
-        self.time += self.control_dt
+        self._clock_steps += 1
         self.steps_since_reset += 1
         self._cloth_clock += self.control_dt
         return applied

@@ -665,7 +665,7 @@ def test_arm_executor_goal_handlers(nodes, positions, dt, start, arm, quat, use_
 
     ex = nodes.executor
     core = ex.executor_core
-    ex.state = (1.0, ex.model.config("left").home.copy(), np.zeros(7))
+    ex.state, ex.state_ns = (1.0, ex.model.config("left").home.copy(), np.zeros(7)), 1_000_000_000
     ex.state_wall = time.monotonic()
     goal = ExecuteRollout.Goal()
     r = goal.rollout
@@ -678,7 +678,7 @@ def test_arm_executor_goal_handlers(nodes, positions, dt, start, arm, quat, use_
         assert verdict == GoalResponse.REJECT
         return
     handle = FakeGoalHandle(goal)
-    ex._on_accepted(handle)
+    ex.slot.accept(handle)
     result = ex._execute(handle).result
     assert handle.status in ("aborted", "succeeded", "canceled")
     # Without joint states the executor cannot have finished a rollout: it refuses or aborts, with a reason.
@@ -691,14 +691,14 @@ def test_arm_executor_plans_a_feasible_rollout_and_aborts_it_without_joint_state
     from symlearn_msgs.action import ExecuteRollout
 
     ex = nodes.executor
-    ex.state = (1.0, ex.model.config("left").home.copy(), np.zeros(7))
+    ex.state, ex.state_ns = (1.0, ex.model.config("left").home.copy(), np.zeros(7)), 1_000_000_000
     ex.state_wall = time.monotonic()
     goal = ExecuteRollout.Goal()
     goal.rollout.rollout_id, goal.rollout.arm, goal.rollout.dt = "ok", "left", 6.0 / 99
     goal.rollout.start_time.sec = 4
     goal.rollout.positions = _points(_demo_path())
     handle = FakeGoalHandle(goal)
-    ex._on_accepted(handle)
+    ex.slot.accept(handle)
     result = ex._execute(handle).result
     assert handle.status == "aborted" and "no /joint_states" in result.message
     assert not ex.executor_core.active
@@ -710,15 +710,15 @@ def test_arm_executor_runs_one_goal_at_a_time_and_refuses_the_others_as_busy(nod
     from symlearn_msgs.msg import RolloutResult
 
     ex = nodes.executor
-    ex.state = (1.0, ex.model.config("left").home.copy(), np.zeros(7))
+    ex.state, ex.state_ns = (1.0, ex.model.config("left").home.copy(), np.zeros(7)), 1_000_000_000
     ex.state_wall = time.monotonic()
     goal = ExecuteRollout.Goal()
     goal.rollout.rollout_id, goal.rollout.arm, goal.rollout.dt = "ok", "left", 6.0 / 99
     goal.rollout.start_time.sec = 4
     goal.rollout.positions = _points(_demo_path())
     first, second, third = FakeGoalHandle(goal), FakeGoalHandle(goal), FakeGoalHandle(goal)
-    ex._on_accepted(first)
-    ex._on_accepted(second)  # before the first one's execute callback ran
+    ex.slot.accept(first)
+    ex.slot.accept(second)  # before the first one's execute callback ran
     busy = ex._execute(second).result
     assert (
         second.status == "aborted"
@@ -726,5 +726,35 @@ def test_arm_executor_runs_one_goal_at_a_time_and_refuses_the_others_as_busy(nod
         and "another rollout is being planned or executed" in busy.message
     )
     assert "no /joint_states" in ex._execute(first).result.message and first.status == "aborted"
-    ex._on_accepted(third)
+    ex.slot.accept(third)
     assert "no /joint_states" in ex._execute(third).result.message
+
+
+def test_reward_evaluator_pairs_colour_and_depth_in_either_order_and_keeps_frames_in_stamp_order(nodes):
+    """Colour and depth come on two topics: a depth image taken before its colour image still makes a frame
+    (it was dropped, and the scoring frame was then the next one, with other depth noise: issue 14)."""
+    from sensor_msgs.msg import Image
+
+    ev = nodes.evaluator
+
+    def image(t_ns: int, depth: bool) -> Image:
+        msg = Image(height=2, width=2, encoding="32FC1" if depth else "rgb8", step=8 if depth else 6)
+        msg.data = (np.full((2, 2), 1.5, np.float32).tobytes()) if depth else bytes(12)
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(t_ns, 1_000_000_000)
+        return msg
+
+    ev.frames.frames.clear()
+    t0 = 7_000_000_000
+    ev._on_image(image(t0 + 200_000_000, True), "depth")  # the later frame completes first, depth before colour
+    ev._on_image(image(t0 + 200_000_000, False), "rgb")
+    ev._on_image(image(t0, True), "depth")
+    ev._on_image(image(t0, False), "rgb")
+    assert [f[0] for f in ev.frames.frames] == [t0, t0 + 200_000_000] and not ev.frames.pending
+    assert ev._frame_after(t0)[0] == t0
+    # While the frame at t0 + 0.4 s lacks its depth, the one after it is not the first after t0 + 0.3 s.
+    ev._on_image(image(t0 + 400_000_000, False), "rgb")
+    ev._on_image(image(t0 + 600_000_000, False), "rgb")
+    ev._on_image(image(t0 + 600_000_000, True), "depth")
+    assert ev.frames.first_after(t0 + 300_000_000) is None
+    ev._on_image(image(t0 + 400_000_000, True), "depth")
+    assert ev.frames.first_after(t0 + 300_000_000)[0] == t0 + 400_000_000

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from sim_bridge.dynamics import DualArmSim
+from symlearn_ros.nodes.common import MotionClock
 from symlearn_ros.robot.model import DualArmModel
 from symlearn_ros.robot.rollout_execution import ArmRolloutExecutor, StartTooSoon
 
@@ -138,3 +139,72 @@ def test_an_approach_planned_from_the_hold_point_commands_exactly_the_hold_until
     core.begin(plan)
     assert core.hold_position is None and core.active
     np.testing.assert_array_equal(core.command(sim.time, q, dq), tau_hold)
+
+
+def _torques_after_the_last_point(model, read_outcome_after: int, n_steps: int = 400) -> np.ndarray:
+    """Left-arm torques (n_steps, 7) from the rollout's last point on, its outcome read that many steps later."""
+    sim = DualArmSim(model)
+    ex = ArmRolloutExecutor(model, "left")
+    left, _ = _paths()
+    q, _ = sim.arm_state("left")
+    ex.begin(ex.plan(left, 0.025, sim.time + 1.0, sim.time, q))
+    gravity_right = model.gravity("right", sim.arm_state("right")[0])
+    torques = []
+    while len(torques) < n_steps:
+        tau = ex.command(sim.time, *sim.arm_state("left"))
+        if ex.done or torques:
+            torques.append(tau)
+            if len(torques) == read_outcome_after + 1:
+                ex.outcome()
+        sim.step(tau, gravity_right, DT_CONTROL)
+    assert not ex.active
+    return np.array(torques)
+
+
+def test_the_motion_after_the_last_point_does_not_depend_on_when_the_outcome_is_read(model):
+    # The executor node reads the outcome from its action thread, some wall time after the last point;
+    # a lockstep run repeats step for step only if the arm comes to rest the same way whenever that is.
+    np.testing.assert_array_equal(_torques_after_the_last_point(model, 0), _torques_after_the_last_point(model, 150))
+
+
+def _torques_on_a_motion_clock(model, origin_ns: int) -> np.ndarray:
+    """Left-arm torques (N, 7) of a rollout whose motion starts 0.12 s after ``origin_ns``, on the executor
+    node's MotionClock (times counted from the motion start, re-based while holding)."""
+    sim, ex, clock = DualArmSim(model), ArmRolloutExecutor(model, "left"), MotionClock()
+    gravity_right = model.gravity("right", sim.arm_state("right")[0])
+    left, _ = _paths()
+    torques = []
+    for k in range(2400):
+        if k == 50:  # the goal arrives: time from its motion start on, then plan from the hold
+            motion_start = origin_ns + 60 * 2_000_000
+            ex.rebase(clock.move_origin(motion_start))
+            ex.begin(ex.plan(left, 0.025, clock.seconds(motion_start + 540 * 2_000_000), 0.0, ex.hold_position))
+        tau = ex.command(clock.seconds(origin_ns + k * 2_000_000), *sim.arm_state("left"))
+        torques.append(tau)
+        sim.step(tau, gravity_right, DT_CONTROL)
+    return np.array(torques)
+
+
+def test_a_rollout_after_a_reset_at_another_sim_time_gets_the_same_commands(model):
+    # In absolute float seconds the same motion's torques differ by ~1e-11 N m between these two origins.
+    np.testing.assert_array_equal(
+        _torques_on_a_motion_clock(model, 37_250_000_000), _torques_on_a_motion_clock(model, 1_234_567_890_000)
+    )
+
+
+def test_the_time_base_moves_only_while_the_arm_holds(model):
+    sim, ex = DualArmSim(model), ArmRolloutExecutor(model, "left")
+    ex.command(sim.time, *sim.arm_state("left"))
+    ex.rebase(1.0)  # holding: allowed
+    left, _ = _paths()
+    ex.begin(ex.plan(left, 0.025, 1.0, 0.0, sim.arm_state("left")[0]))
+    with pytest.raises(RuntimeError, match="holds"):
+        ex.rebase(1.0)
+
+
+def test_a_motion_clock_counts_exact_seconds_from_its_origin():
+    clock = MotionClock()
+    assert clock.move_origin(1_000_002_000_000) == pytest.approx(1000.002)
+    assert clock.seconds(1_000_002_000_000 + 7 * 2_000_000) == 7 * 2_000_000 * 1e-9
+    stamp = clock.to_msg(0.5)
+    assert (stamp.sec, stamp.nanosec) == (1000, 502_000_000) and clock.from_msg(stamp) == pytest.approx(0.5)

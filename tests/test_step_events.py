@@ -58,3 +58,37 @@ def test_a_carrying_rollout_grasps_at_its_start_and_releases_at_its_last_point(t
     assert float(closed[0][2]) == pytest.approx(start, abs=1e-3)
     assert float(opened[0][1]) == pytest.approx(start + (N - 1) * DT, abs=1e-3)
     assert int(opened[0][0]) - int(closed[0][1]) == round((N - 1) * DT / 0.002)  # 500 Hz steps apart
+
+
+@pytest.mark.timeout(300)
+def test_the_lockstep_waits_for_the_answer_to_its_current_state_not_to_an_older_one(tmp_path):
+    """An executor one state behind (each command tagged with the previous state's stamp, see
+    EffortCommandCodec) does not answer: the sim waits for the current state's answer and holds when it
+    never comes, again and again. Taking such answers left a run a step behind for good after one stall."""
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+    from symlearn_ros.nodes.common import CONTROL_QOS, CONTROL_SUB_QOS, time_to_ns
+
+    params = {"sim_bridge": {"command_timeout": 0.5}}
+    with node_system(tmp_path, ["sim_bridge"], params, wait_services=("/sim_bridge/reset",)) as (system, client):
+        previous, publishers = [], {}
+
+        def answer_the_previous_state(msg: JointState) -> None:
+            if previous and publishers:
+                command = Float64MultiArray(data=[0.0] * 7)
+                command.layout.dim = [MultiArrayDimension(label=f"state@{previous[-1]:019d}", size=7, stride=7)]
+                for pub in publishers.values():
+                    pub.publish(command)
+            previous.append(time_to_ns(msg.header.stamp))
+
+        client.node.create_subscription(JointState, "/joint_states", answer_the_previous_state, CONTROL_SUB_QOS)
+        wait_for(lambda: len(previous) > 10, 60, "joint states")
+        for arm in ("left", "right"):
+            publishers[arm] = client.node.create_publisher(
+                Float64MultiArray, f"/{arm}_effort_controller/commands", CONTROL_QOS
+            )
+        log = tmp_path / "logs" / "sim_bridge.log"
+        # At most one hold comes from start-up (a command sent before the sim matched the publisher).
+        wait_for(lambda: log.read_text(errors="replace").count("holding the last one") >= 3, 120, "three holds")
+        assert system.dead() == []

@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from nodesys import ROOT, SymlearnUp, node_running
+from nodesys import ROOT, SymlearnUp, node_running, node_system
 from reliability_helpers import Feedback, wait_for, write_teacher_demos
 
 from symlearn_ros.dds_shm import clean_stale_shm, stale_groups
@@ -241,6 +241,22 @@ def test_only_fast_dds_files_that_no_live_process_uses_are_removed(tmp_path):
         assert clean_stale_shm(tmp_path) == 5
     assert not any(p.exists() for p in dead_participant + dead_port)
     assert all(p.exists() for p in live + young + [other])
+
+
+def test_a_node_hit_by_a_burst_of_sigterms_still_shuts_down(tmp_path):
+    """A second SIGTERM in the first one's handler (a launcher's SIGTERM, then its death's) hung a node for
+    good: the handler ran rclpy's shutdown inside itself and waited on the lock the first call held."""
+    with node_system(tmp_path, ["reward_evaluator"]) as (system, _client):
+        process = system.nodes["reward_evaluator"].process
+        log = tmp_path / "logs" / "reward_evaluator.log"
+        wait_for(lambda: "ready" in log.read_text(errors="replace"), 60, "the evaluator to start")
+        for _ in range(100):
+            process.send_signal(signal.SIGTERM)
+            time.sleep(0.001)
+        try:  # a hang detector: the node's own deadline (SHUTDOWN_GRACE) is 5 s
+            process.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            pytest.fail(f"the node still runs 60 s after the SIGTERMs:\n{log.read_text(errors='replace')[-2000:]}")
 
 
 # =============================================== 3. no orphans, over DDS

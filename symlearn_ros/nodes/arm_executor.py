@@ -35,6 +35,7 @@ import threading
 import time
 
 import numpy as np
+from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Quaternion
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
@@ -46,16 +47,17 @@ from trajectory_msgs.msg import JointTrajectory
 
 from symlearn_msgs.action import ExecuteRollout
 from symlearn_msgs.msg import RolloutResult
-from symlearn_ros.nodes.cdr import Float64ArrayCodec, JointStateCodec
+from symlearn_ros.nodes.cdr import EffortCommandCodec, JointStateCodec
 from symlearn_ros.nodes.common import (
     CONTROL_QOS,
     CONTROL_SUB_QOS,
+    MotionClock,
     Param,
     array_to_points,
     declare_parameters,
     points_to_array,
     run_node,
-    time_to_sec,
+    time_to_ns,
 )
 from symlearn_ros.nodes.follow_joint_trajectory import FollowJointTrajectoryServer
 from symlearn_ros.nodes.gripper import gripper_command
@@ -194,7 +196,9 @@ class ArmExecutor(RtLoopNode):
         self.finished = threading.Event()
         self.state_arrived = threading.Event()  # set by the control loop on a joint state (see wait_fresh_state)
         self.slot = GoalSlot()  # one motion of either action at a time
-        self.state: tuple[float, np.ndarray, np.ndarray] | None = None
+        self.clock = MotionClock()  # the core's time: seconds from the latest rollout's motion start
+        self.state: tuple[float, np.ndarray, np.ndarray] | None = None  # t [s of self.clock], q, dq
+        self.state_ns = 0
         self.state_wall = 0.0
         self.arm_states = ArmJointStates(arm, self.joint_names, self.get_logger())
 
@@ -206,7 +210,7 @@ class ArmExecutor(RtLoopNode):
             "~/execute_rollout",
             self._execute,
             goal_callback=self._check_goal,
-            handle_accepted_callback=self._on_accepted,
+            handle_accepted_callback=self.slot.accept,
             cancel_callback=lambda _g: CancelResponse.ACCEPT,
             callback_group=self.group,
         )
@@ -217,7 +221,7 @@ class ArmExecutor(RtLoopNode):
             JointState, "/joint_states", lambda _m: None, CONTROL_SUB_QOS, raw=True
         )
         self.state_codec = JointStateCodec(self.model.joint_names)
-        self.effort_codec = Float64ArrayCodec(7)
+        self.effort_codec = EffortCommandCodec(7)
         self.pub_effort = self.rt_node.create_publisher(
             Float64MultiArray, f"/{arm}_effort_controller/commands", CONTROL_QOS
         )
@@ -232,19 +236,20 @@ class ArmExecutor(RtLoopNode):
     def _run_loop(self) -> None:
         while self.running:
             for _, raw in self.fast.take(0.1):
-                t, names, pos, vel = self.state_codec.decode(raw)
+                stamp_ns, names, pos, vel = self.state_codec.decode(raw)
                 state = self.arm_states.select(names, pos, vel)
                 if state is None:
                     continue
                 with self.lock:
+                    t = self.clock.seconds(stamp_ns)
                     tau = self.executor_core.command(t, *state)
-                    self.state = (t, state[0], state[1])
+                    self.state, self.state_ns = (t, state[0], state[1]), stamp_ns
                     self.state_wall = time.monotonic()
                     if not self.state_arrived.is_set():
                         self.state_arrived.set()
                     if self.executor_core.done or self.executor_core.failure or self.trajectories.ended():
                         self.finished.set()
-                self.pub_effort.publish(self.effort_codec.encode(tau))
+                self.pub_effort.publish(self.effort_codec.encode(tau, stamp_ns))
 
     # -------------------------------------------------------------- action
     def _check_goal(self, goal: ExecuteRollout.Goal) -> GoalResponse:
@@ -259,19 +264,6 @@ class ArmExecutor(RtLoopNode):
             return GoalResponse.REJECT
         return GoalResponse.ACCEPT
 
-    def _on_accepted(self, goal_handle) -> None:
-        """Both actions' ``handle_accepted_callback``: :meth:`GoalSlot.accept`."""
-        self.slot.accept(goal_handle)
-
-    def _fail(self, goal_handle, result: ExecuteRollout.Result, message: str, failure: int) -> ExecuteRollout.Result:
-        """Abort the goal with ``message`` and the ``RolloutResult.FAILURE_*`` kind ``failure``."""
-        result.result.success = False
-        result.result.message = message
-        result.result.failure = failure
-        self.get_logger().warning(f"rollout {result.result.rollout_id!r}: {message}")
-        goal_handle.abort()
-        return result
-
     def _execute(self, goal_handle) -> ExecuteRollout.Result:
         r = goal_handle.request.rollout
         result = ExecuteRollout.Result()
@@ -279,31 +271,31 @@ class ArmExecutor(RtLoopNode):
         result.result.start_time = r.start_time
         if not self.slot.holds(goal_handle):
             busy = "another rollout is being planned or executed"
-            return self._fail(goal_handle, result, busy, RolloutResult.FAILURE_BUSY)
+            return _abort(goal_handle, result, busy, RolloutResult.FAILURE_BUSY, self.get_logger())
         if not 2 <= len(r.positions) <= self.p["max_points"]:
             what = f"a rollout needs 2 to {self.p['max_points']} points, got {len(r.positions)}"
-            return self._fail(goal_handle, result, what, RolloutResult.FAILURE_PATH)
+            return _abort(goal_handle, result, what, RolloutResult.FAILURE_PATH, self.get_logger())
         if not self.wait_fresh_state():
             what = (
                 f"no /joint_states for {self.p['state_timeout']} s" if self.state else "no /joint_states received yet"
             )
-            return self._fail(goal_handle, result, what, RolloutResult.FAILURE_TRANSIENT)
+            return _abort(goal_handle, result, what, RolloutResult.FAILURE_TRANSIENT, self.get_logger())
         try:
             self._begin(r)
         except StartTooSoon as exc:
-            return self._fail(goal_handle, result, str(exc), RolloutResult.FAILURE_START_TOO_SOON)
+            return _abort(goal_handle, result, str(exc), RolloutResult.FAILURE_START_TOO_SOON, self.get_logger())
         except ValueError as exc:  # the path itself (IK, limits, workspace) or a malformed rollout
-            return self._fail(goal_handle, result, str(exc), RolloutResult.FAILURE_PATH)
+            return _abort(goal_handle, result, str(exc), RolloutResult.FAILURE_PATH, self.get_logger())
         stopped = self._track(goal_handle, result)
         with self.lock:
             failure = self.executor_core.failure
             outcome = None if failure or stopped is not None else self.executor_core.outcome()
         if outcome is None and r.release_at_end:  # ended early: open now (this drops the pending open and close)
-            self.pub_gripper.publish(gripper_command(self.arm, True, 0.0))
+            self.pub_gripper.publish(gripper_command(self.arm, True, Time()))
         if stopped is not None:
             return stopped
         if outcome is None:  # the arm was moved away (simulator reset) during the rollout
-            return self._fail(goal_handle, result, failure, RolloutResult.FAILURE_TRANSIENT)
+            return _abort(goal_handle, result, failure, RolloutResult.FAILURE_TRANSIENT, self.get_logger())
         _pack_outcome(result.result, outcome)
         goal_handle.succeed()
         self.get_logger().info(
@@ -323,17 +315,24 @@ class ArmExecutor(RtLoopNode):
         return True
 
     def _begin(self, r) -> None:
-        """Plan ``r`` from the hold point at ``r.header.stamp`` if still to come, else from now; start it."""
+        """Plan ``r`` from the hold point at ``r.header.stamp`` if still to come, else from now; start it.
+
+        From the hold point the plan is the same whenever the goal arrived, and time is counted from that
+        stamp on (:class:`MotionClock`), so that the motion is the same floats after any reset."""
         rotation = _rotation(r.orientation) if r.use_orientation else self.home_rotation
+        motion_start = time_to_ns(r.header.stamp)
         with self.lock:
-            t_now, q_now, _ = self.state
             hold = self.executor_core.hold_position
-        from_hold = hold is not None and time_to_sec(r.header.stamp) > t_now
-        if from_hold:  # from the hold point at the goal's time: the same plan whenever the goal arrived
-            t_now, q_now = time_to_sec(r.header.stamp), hold
+            from_hold = hold is not None and motion_start > self.state_ns
+            if from_hold:
+                self.executor_core.rebase(self.clock.move_origin(motion_start))
+                self.state = (self.clock.seconds(self.state_ns), *self.state[1:])
+            t_now, q_now, _ = self.state
+        if from_hold:
+            t_now, q_now = 0.0, hold
         # Plan (IK of every point) outside the lock: the control loop keeps answering meanwhile.
         plan = self.executor_core.plan(
-            points_to_array(r.positions), r.dt, time_to_sec(r.start_time), t_now, q_now, rotation
+            points_to_array(r.positions), r.dt, self.clock.from_msg(r.start_time), t_now, q_now, rotation
         )
         with self.lock:
             self.finished.clear()
@@ -345,8 +344,8 @@ class ArmExecutor(RtLoopNode):
                 "a run with this seed may not repeat step for step"
             )
         if r.release_at_end:  # carried from the start to the last point: the sim applies both at those sim times
-            self.pub_gripper.publish(gripper_command(self.arm, False, plan.sample_times[0]))
-            self.pub_gripper.publish(gripper_command(self.arm, True, plan.sample_times[-1]))
+            self.pub_gripper.publish(gripper_command(self.arm, False, self.clock.to_msg(plan.sample_times[0])))
+            self.pub_gripper.publish(gripper_command(self.arm, True, self.clock.to_msg(plan.sample_times[-1])))
 
     def _track(self, goal_handle, result: ExecuteRollout.Result) -> ExecuteRollout.Result | None:
         """Publish feedback until the rollout is over (None), or cancel or abort it (its result)."""
@@ -363,7 +362,7 @@ class ArmExecutor(RtLoopNode):
                 with self.lock:
                     self.executor_core.cancel()
                 what = f"no /joint_states for {self.p['state_timeout']} s: rollout aborted"
-                return self._fail(goal_handle, result, what, RolloutResult.FAILURE_TRANSIENT)
+                return _abort(goal_handle, result, what, RolloutResult.FAILURE_TRANSIENT, self.get_logger())
             with self.lock:
                 feedback.progress = self.executor_core.progress(self.state[0])
                 feedback.tracking_error = self.executor_core.tracking_error()
@@ -375,6 +374,16 @@ class ArmExecutor(RtLoopNode):
         super().close()
         self._server.destroy()
         self.trajectories.destroy()
+
+
+def _abort(goal_handle, result: ExecuteRollout.Result, message: str, failure: int, logger) -> ExecuteRollout.Result:
+    """Abort the goal with ``message`` and the ``RolloutResult.FAILURE_*`` kind ``failure``; log it."""
+    result.result.success = False
+    result.result.message = message
+    result.result.failure = failure
+    logger.warning(f"rollout {result.result.rollout_id!r}: {message}")
+    goal_handle.abort()
+    return result
 
 
 def _rotation(q: Quaternion) -> np.ndarray:

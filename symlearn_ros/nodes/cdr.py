@@ -22,7 +22,7 @@ from collections.abc import Sequence
 import numpy as np
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 _ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR, little endian
 
@@ -115,24 +115,30 @@ class JointStateCodec:
             buf[4 + at : 4 + at + 8 * n] = np.asarray(values, dtype="<f8").tobytes()
         return bytes(buf)
 
-    def decode(self, raw: bytes) -> tuple[float, list[str], np.ndarray, np.ndarray]:
-        """Stamp [s], names, positions (n,) and velocities (n,) of a serialized JointState."""
+    def decode(self, raw: bytes) -> tuple[int, list[str], np.ndarray, np.ndarray]:
+        """Stamp [ns], names, positions (n,) and velocities (n,) of a serialized JointState."""
         if len(raw) == self._size and np.array_equal(np.frombuffer(raw, np.uint8)[self._check], self._expected):
             sec, nanosec = struct.unpack_from("<iI", raw, 4 + self._stamp)
             pos = np.frombuffer(raw, "<f8", self._n, 4 + self._pos)
             vel = np.frombuffer(raw, "<f8", self._n, 4 + self._vel)
-            return sec + nanosec * 1e-9, self.names, pos, vel
+            return sec * 1_000_000_000 + nanosec, self.names, pos, vel
         msg = deserialize_message(raw, JointState)
         return (
-            msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9,
+            msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec,
             list(msg.name),
             np.asarray(msg.position),
             np.asarray(msg.velocity),
         )
 
 
-class Float64ArrayCodec:
-    """``std_msgs/Float64MultiArray`` without layout dimensions, as CDR bytes.
+class EffortCommandCodec:
+    """``std_msgs/Float64MultiArray`` of n torques tagged with the joint state they answer, as CDR bytes.
+
+    The one layout dimension (the joints: size and stride n) has the label ``state@<stamp ns>``, 19 digits:
+    in lockstep the simulator waits for the answer to the state it published and drops answers to older
+    ones, so that an executor that fell behind (a burst of states after a stall) cannot leave every later
+    step a step behind. A controller that ignores layouts reads the torques as usual; a command without
+    the tag (another publisher) answers whatever state is current.
 
     Parameters
     ----------
@@ -140,30 +146,50 @@ class Float64ArrayCodec:
         Number of values.
     """
 
+    PREFIX = "state@"
+    DIGITS = 19
+
     def __init__(self, n: int) -> None:
         w = _Writer()
-        w.u32(0)  # layout.dim: empty
+        w.u32(1)  # layout.dim: one dimension
+        self._label = len(w.buf) + 4 + 4 + len(self.PREFIX)  # after the string's length, in the payload
+        w.string(self.PREFIX + "0" * self.DIGITS)
+        w.u32(n)  # size
+        w.u32(n)  # stride
         w.u32(0)  # layout.data_offset
         self._data = w.doubles(n)
         self._template = bytes(_ENCAPSULATION + w.buf)
         self._n = n
-        self._header = self._template[: 4 + self._data]
-        self._check = np.flatnonzero(w.significant[: self._data]) + 4
+        significant = np.array(w.significant)
+        significant[self._label - 4 : self._label - 4 + self.DIGITS] = False  # the digits vary
+        self._check = np.flatnonzero(significant[: self._data]) + 4
         self._expected = np.frombuffer(self._template, np.uint8)[self._check]
+        label = f"{self.PREFIX}{7:0{self.DIGITS}d}"
         probe = Float64MultiArray(data=[float(i) for i in range(n)])
-        if deserialize_message(self.encode(np.arange(n, dtype=float)), Float64MultiArray) != probe or len(
+        probe.layout.dim = [MultiArrayDimension(label=label, size=n, stride=n)]
+        if deserialize_message(self.encode(np.arange(n, dtype=float), 7), Float64MultiArray) != probe or len(
             serialize_message(probe)
         ) != len(self._template):
             raise RuntimeError("the Float64MultiArray CDR layout does not match rclpy's serializer")
 
-    def encode(self, values: object) -> bytes:
-        """The serialized message holding ``values`` (n,)."""
-        return self._header + np.asarray(values, dtype="<f8").tobytes()
+    def encode(self, values: object, stamp_ns: int) -> bytes:
+        """The serialized command: ``values`` (n,) answering the joint state stamped ``stamp_ns`` [ns]."""
+        buf = bytearray(self._template)
+        buf[self._label : self._label + self.DIGITS] = f"{stamp_ns:0{self.DIGITS}d}".encode()
+        buf[4 + self._data :] = np.asarray(values, dtype="<f8").tobytes()
+        return bytes(buf)
 
-    def decode(self, raw: bytes) -> np.ndarray:
-        """The ``data`` of a serialized Float64MultiArray (any length and layout)."""
+    def decode(self, raw: bytes) -> tuple[np.ndarray, int | None]:
+        """The ``data`` of a serialized Float64MultiArray (any length and layout) and the stamp [ns] of the
+        state it answers (None without the tag)."""
         if len(raw) == len(self._template) and np.array_equal(
             np.frombuffer(raw, np.uint8)[self._check], self._expected
         ):
-            return np.frombuffer(raw, "<f8", self._n, 4 + self._data)
-        return np.asarray(deserialize_message(raw, Float64MultiArray).data, dtype=float)
+            digits = raw[self._label : self._label + self.DIGITS]
+            stamp = int(digits) if digits.isdigit() else None
+            return np.frombuffer(raw, "<f8", self._n, 4 + self._data), stamp
+        msg = deserialize_message(raw, Float64MultiArray)
+        label = msg.layout.dim[0].label if len(msg.layout.dim) == 1 else ""
+        tag = label[len(self.PREFIX) :]
+        stamp = int(tag) if label.startswith(self.PREFIX) and tag.isdigit() else None
+        return np.asarray(msg.data, dtype=float), stamp

@@ -50,8 +50,11 @@ LATCHED_QOS = QoSProfile(
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
     history=HistoryPolicy.KEEP_LAST,
 )
-#: Camera streams: keep only the newest frames (subscriptions: see MatchedSubscription).
-IMAGE_QOS = QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+#: Camera streams (subscriptions: see MatchedSubscription), 25 frames deep: 5 s at the simulated Kinect's 5 Hz,
+#: more than the reward evaluator's 4 s frame_window. It scores the frame 1 s after a rollout's end and may
+#: ask seconds later (a loaded machine, a video being written); with the 2 newest frames only, frames were
+#: lost meanwhile and a later frame, with other depth noise, was scored (issue 14).
+IMAGE_QOS = QoSProfile(depth=25, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 #: ``prctl`` option that asks the kernel for a signal when the parent dies (linux/prctl.h).
 PR_SET_PDEATHSIG = 1
 #: Seconds a node has, after SIGTERM, to shut down cleanly before it exits regardless.
@@ -198,12 +201,24 @@ def die_with_launcher() -> None:
         raise SystemExit(f"the launcher (pid {launcher}) is gone: not starting")
 
 
+_TERMINATING = threading.Event()
+
+
 def _shut_down_on_sigterm(_signum: int, _frame: object) -> None:
-    """SIGTERM (from the launcher, a supervisor or the launcher's death) shuts down as Ctrl-C, within SHUTDOWN_GRACE."""
-    rclpy.try_shutdown()
+    """SIGTERM (from the launcher, a supervisor or the launcher's death) shuts down as Ctrl-C, within SHUTDOWN_GRACE.
+
+    Once, and in a thread: the handler runs in the main thread between two bytecodes, possibly inside rclpy
+    code holding the lock that shutting down takes. A second SIGTERM (the launcher's, then its death's)
+    whose handler called ``try_shutdown`` inside the first one's hung a node for good before its deadline
+    was set.
+    """
+    if _TERMINATING.is_set():
+        return
+    _TERMINATING.set()
     deadline = threading.Timer(SHUTDOWN_GRACE, os._exit, args=(128 + signal.SIGTERM,))
     deadline.daemon = True
     deadline.start()
+    threading.Thread(target=rclpy.try_shutdown, name="sigterm_shutdown", daemon=True).start()
 
 
 def run_node(
@@ -336,3 +351,41 @@ def sec_to_time(seconds: float) -> Time:
     """Seconds (>= 0) → builtin_interfaces/Time, rounded to the nanosecond."""
     ns = int(round(seconds * 1e9))
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def time_to_ns(t: Time) -> int:
+    """builtin_interfaces/Time → integer nanoseconds."""
+    return t.sec * 1_000_000_000 + t.nanosec
+
+
+class MotionClock:
+    """Sim time as seconds from an origin stamp, for a controller that must repeat step for step.
+
+    The float of an absolute sim time rounds differently at different times (1e-13 s after 1000 s): a motion
+    planned and tracked in absolute seconds after a reset at another absolute time gets commands that differ
+    in their last bits, and the cloth amplifies such differences into another fold. Seconds counted from an
+    integer-nanosecond origin (a motion's own start, :meth:`move_origin`) are the same floats whenever the
+    motion runs.
+    """
+
+    def __init__(self) -> None:
+        self.origin_ns = 0
+
+    def seconds(self, stamp_ns: int) -> float:
+        """Seconds from the origin of the stamp ``stamp_ns`` [ns]."""
+        return (stamp_ns - self.origin_ns) * 1e-9
+
+    def from_msg(self, stamp: Time) -> float:
+        """Seconds from the origin of a builtin_interfaces/Time."""
+        return self.seconds(time_to_ns(stamp))
+
+    def to_msg(self, seconds: float) -> Time:
+        """The builtin_interfaces/Time ``seconds`` after the origin, rounded to the nanosecond."""
+        ns = self.origin_ns + int(round(seconds * 1e9))
+        return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+    def move_origin(self, stamp_ns: int) -> float:
+        """Count from ``stamp_ns`` [ns] on; returns by how many seconds every time went down."""
+        shift = self.seconds(stamp_ns)
+        self.origin_ns = stamp_ns
+        return shift

@@ -155,9 +155,9 @@ class DemoRecorder(RtLoopNode):
             if self.stamp_ns is not None:
                 self._write(index, self.stamp_ns, raw)
             return
-        t, names, position, _ = self.codec.decode(raw)
+        stamp_ns, names, position, _ = self.codec.decode(raw)
         first = self.stamp_ns is None
-        self.stamp_ns = int(round(t * 1e9))
+        self.stamp_ns = stamp_ns
         if first:
             for latched, message in self.latched.items():
                 self._write(latched, self.stamp_ns, message)

@@ -20,12 +20,12 @@ import time
 from typing import TYPE_CHECKING
 
 import numpy as np
-from builtin_interfaces.msg import Duration
+from builtin_interfaces.msg import Duration, Time
 from control_msgs.action import FollowJointTrajectory
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from trajectory_msgs.msg import JointTrajectoryPoint
 
-from symlearn_ros.nodes.common import sec_to_time, time_to_sec
+from symlearn_ros.nodes.common import time_to_ns
 from symlearn_ros.robot.joint_trajectory import (
     INVALID_GOAL,
     INVALID_JOINTS,
@@ -64,7 +64,7 @@ class FollowJointTrajectoryServer:
             f"/{executor.arm}_arm_controller/follow_joint_trajectory",
             self._follow,
             goal_callback=self._check,
-            handle_accepted_callback=executor._on_accepted,
+            handle_accepted_callback=executor.slot.accept,
             cancel_callback=lambda _g: CancelResponse.ACCEPT,
             callback_group=executor.group,
         )
@@ -130,7 +130,7 @@ class FollowJointTrajectoryServer:
             with ex.lock:
                 state = run.feedback
             if state is not None:
-                _fill_feedback(feedback, state, ex.state[0])
+                _fill_feedback(feedback, state, ex.clock.to_msg(ex.state[0]))
                 goal_handle.publish_feedback(feedback)
         with ex.lock:
             self.run = None
@@ -156,14 +156,15 @@ class FollowJointTrajectoryServer:
             for pt in goal.trajectory.points
         ]
         waypoints = order_waypoints(goal.trajectory.joint_names, ex.joint_names, points, q_now, path.position)
-        stamp = time_to_sec(goal.trajectory.header.stamp)
-        if stamp and stamp < t_now - p["start_slack"]:
+        given = time_to_ns(goal.trajectory.header.stamp) != 0
+        stamp = ex.clock.from_msg(goal.trajectory.header.stamp) if given else t_now
+        if stamp < t_now - p["start_slack"]:
             raise TrajectoryRefused(
                 OLD_HEADER_TIMESTAMP,
                 f"the trajectory starts at {stamp:.3f} s, {t_now - stamp:.3f} s before now "
                 f"({t_now:.3f} s of sim time); it must start now or later (stamp 0 means now)",
             )
-        reference = JointTrajectoryReference(max(stamp, t_now), q_now, waypoints)
+        reference = JointTrajectoryReference(max(stamp, t_now), q_now, waypoints)  # on ex.clock
         time_tolerance = _seconds(goal.goal_time_tolerance) or p["goal_time_tolerance"]
         return JointTrajectoryRun(ex.model, ex.arm, reference, path, target, time_tolerance)
 
@@ -193,11 +194,11 @@ def _point(
     return point
 
 
-def _fill_feedback(feedback: FollowJointTrajectory.Feedback, state, now: float) -> None:
-    """Desired, actual and error (desired - actual) joint states of the latest command, stamped ``now`` [s]."""
+def _fill_feedback(feedback: FollowJointTrajectory.Feedback, state, now: Time) -> None:
+    """Desired, actual and error (desired - actual) joint states of the latest command, stamped ``now``."""
     (q_ref, dq_ref, ddq_ref), (q, dq) = state.desired, state.actual
     t = max(state.time_from_start, 0.0)
-    feedback.header.stamp = sec_to_time(now)
+    feedback.header.stamp = now
     feedback.desired = _point(q_ref, dq_ref, ddq_ref, t)
     feedback.actual = _point(q, dq, None, t)
     feedback.error = _point(q_ref - q, dq_ref - dq, None, t)

@@ -12,19 +12,17 @@ arrives (see :class:`~symlearn_ros.nodes.sim_bridge_node.StepEvents`).
 
 from __future__ import annotations
 
-from builtin_interfaces.msg import Duration
+from builtin_interfaces.msg import Duration, Time
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
-
-from symlearn_ros.nodes.common import sec_to_time
 
 #: The gripper joint's positions: closed (pinching what lies under it) and open.
 GRIPPER_CLOSED, GRIPPER_OPEN = 0.0, 1.0
 
 
-def gripper_command(arm: str, open_: bool, at: float) -> JointTrajectory:
-    """The command opening (``open_``) or closing ``arm``'s gripper at sim time ``at`` [s] (0: at once)."""
+def gripper_command(arm: str, open_: bool, at: Time) -> JointTrajectory:
+    """The command opening (``open_``) or closing ``arm``'s gripper at sim time ``at`` (zero: at once)."""
     msg = JointTrajectory(joint_names=[f"{arm}_gripper"])
-    msg.header.stamp = sec_to_time(at)
+    msg.header.stamp = at
     msg.points = [
         JointTrajectoryPoint(positions=[GRIPPER_OPEN if open_ else GRIPPER_CLOSED], time_from_start=Duration())
     ]

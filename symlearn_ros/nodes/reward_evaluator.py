@@ -25,6 +25,7 @@ camera driver's sensor-data profile); see
 
 from __future__ import annotations
 
+import bisect
 import threading
 from collections import deque
 from pathlib import Path
@@ -45,7 +46,7 @@ from symlearn_ros.nodes.common import (
     declare_parameters,
     points_to_array,
     run_node,
-    time_to_sec,
+    time_to_ns,
 )
 from symlearn_ros.perception.towel_reward import fit_rectangle, r_wrinkle, segment_towel, towel_reward
 from symlearn_ros.storage import confined_path, safe_name
@@ -75,6 +76,8 @@ PARAMS = [
 
 #: Colour thumbnails kept for "before" images (one per frame, ~12 s at 5 Hz).
 THUMBNAILS = 60
+#: Nanoseconds per second (frame stamps are compared in integer ns).
+NS = 1_000_000_000
 
 
 def _image_array(msg: Image) -> np.ndarray:
@@ -99,6 +102,38 @@ def _image_array(msg: Image) -> np.ndarray:
     raise ValueError(f"unsupported image encoding {msg.encoding!r} (need rgb8 / bgr8 / 32FC1 / 16UC1)")
 
 
+class StampedFrames:
+    """Colour + depth frames (stamp [ns], rgb, depth) paired by stamp, in stamp order, the newest ``window``.
+
+    The two images come on two topics, and a callback of one may run first: either half waits for the
+    other (a depth image taken first was dropped, and the scoring frame was then the next one, with
+    other depth noise), and a frame is not the first after a time while an earlier one lacks a half.
+    """
+
+    def __init__(self) -> None:
+        self.frames: deque[tuple[int, np.ndarray, np.ndarray]] = deque()
+        self.pending: dict[int, dict[str, np.ndarray]] = {}  # a colour or depth image waiting for its other half
+
+    def add(self, t: int, kind: str, image: np.ndarray, window: int) -> bool:
+        """Add ``image`` ("rgb" or "depth") of stamp ``t``; keep ``window`` [ns]; whether a frame is complete."""
+        halves = self.pending.setdefault(t, {})
+        halves[kind] = image
+        for old in [k for k in self.pending if k < t - 2 * NS]:  # a half whose other half was lost
+            del self.pending[old]
+        if len(halves) < 2:
+            return False
+        del self.pending[t]
+        bisect.insort(self.frames, (t, halves["rgb"], halves["depth"]), key=lambda frame: frame[0])
+        while self.frames[0][0] < self.frames[-1][0] - window:
+            self.frames.popleft()
+        return True
+
+    def first_after(self, t: int) -> tuple[int, np.ndarray, np.ndarray] | None:
+        """The first frame stamped at or after ``t`` [ns], or None (none yet, or an earlier one lacks a half)."""
+        frame = next((f for f in self.frames if f[0] >= t), None)
+        return None if frame is None or any(t <= k < frame[0] for k in self.pending) else frame
+
+
 class RewardEvaluator(Node):
     """Reward evaluator (see module docstring)."""
 
@@ -108,15 +143,19 @@ class RewardEvaluator(Node):
         self.rollout_dir = Path(self.p["data_dir"]) / "rollouts"
         self.lock = threading.Lock()
         self.frame_arrived = threading.Condition(self.lock)
-        self.frames: deque[tuple[float, np.ndarray, np.ndarray]] = deque()  # the last frame_window sim seconds
-        self.thumbnails: deque[tuple[float, np.ndarray]] = deque(maxlen=THUMBNAILS)
-        self.pending_color: dict[float, np.ndarray] = {}
+        # Stamps in integer ns: the scoring frame is the one at the rollout's end + settle_time, to the step.
+        self.frames = StampedFrames()
+        self.thumbnails: deque[tuple[int, np.ndarray]] = deque(maxlen=THUMBNAILS)
         self.K: np.ndarray | None = None
         self.tasks = {}
         image_group = MutuallyExclusiveCallbackGroup()
         self.camera = [
-            MatchedSubscription(self, Image, "/camera/color/image_raw", self._on_color, IMAGE_QOS, image_group),
-            MatchedSubscription(self, Image, "/camera/depth/image_raw", self._on_depth, IMAGE_QOS, image_group),
+            MatchedSubscription(
+                self, Image, "/camera/color/image_raw", lambda m: self._on_image(m, "rgb"), IMAGE_QOS, image_group
+            ),
+            MatchedSubscription(
+                self, Image, "/camera/depth/image_raw", lambda m: self._on_image(m, "depth"), IMAGE_QOS, image_group
+            ),
             MatchedSubscription(self, CameraInfo, "/camera/depth/camera_info", self._on_info, IMAGE_QOS, image_group),
         ]
         self.pub_reward = self.create_publisher(RolloutReward, "~/rewards", 10)
@@ -127,68 +166,51 @@ class RewardEvaluator(Node):
     def _on_info(self, msg: CameraInfo) -> None:
         self.K = np.array(msg.k, dtype=float).reshape(3, 3)
 
-    def _on_color(self, msg: Image) -> None:
-        t = time_to_sec(msg.header.stamp)
+    def _on_image(self, msg: Image, kind: str) -> None:
+        """A colour ("rgb") or depth ("depth") image: a colour one is also a thumbnail; see :class:`StampedFrames`."""
+        t = time_to_ns(msg.header.stamp)
         try:
-            rgb = _image_array(msg).copy()
+            image = _image_array(msg).copy()
         except ValueError as exc:
             self.get_logger().error(str(exc), throttle_duration_sec=10.0)
             return
         with self.lock:
-            self.pending_color[t] = rgb
-            self.thumbnails.append(
-                (t, cv2.resize(rgb, (rgb.shape[1] // 2, rgb.shape[0] // 2), interpolation=cv2.INTER_AREA))
-            )
-            for old in [k for k in self.pending_color if k < t - 2.0]:
-                del self.pending_color[old]
-
-    def _on_depth(self, msg: Image) -> None:
-        t = time_to_sec(msg.header.stamp)
-        try:
-            depth = _image_array(msg).copy()
-        except ValueError as exc:
-            self.get_logger().error(str(exc), throttle_duration_sec=10.0)
-            return
-        with self.lock:
-            rgb = self.pending_color.pop(t, None)
-            if rgb is not None:
-                self.frames.append((t, rgb, depth))
-                while self.frames[0][0] < t - self.p["frame_window"]:
-                    self.frames.popleft()
+            if kind == "rgb":
+                small = (image.shape[1] // 2, image.shape[0] // 2)
+                self.thumbnails.append((t, cv2.resize(image, small, interpolation=cv2.INTER_AREA)))
+            if self.frames.add(t, kind, image, round(self.p["frame_window"] * NS)):
                 self.frame_arrived.notify_all()
 
-    def _frame_after(self, t: float) -> tuple[float, np.ndarray, np.ndarray]:
-        """The first colour + depth frame stamped at or after sim time ``t`` [s], waiting up to ``image_timeout``."""
+    def _frame_after(self, t: int) -> tuple[int, np.ndarray, np.ndarray]:
+        """The first colour + depth frame stamped at or after sim time ``t`` [ns], waiting up to ``image_timeout``."""
         with self.frame_arrived:
-            frame = self.frame_arrived.wait_for(
-                lambda: next((f for f in self.frames if f[0] >= t), None), self.p["image_timeout"]
-            )
-            dropped = frame is not None and frame is self.frames[0] and frame[0] > t + 0.5
+            frame = self.frame_arrived.wait_for(lambda: self.frames.first_after(t), self.p["image_timeout"])
+            dropped = frame is not None and frame is self.frames.frames[0] and frame[0] > t + NS // 2
         if frame is not None:
             if dropped:  # the frames at t had left the window before the learner asked
                 self.get_logger().warning(
-                    f"the frame at t = {t:.2f} s was older than frame_window when asked for; scored the one at "
-                    f"{frame[0]:.2f} s (a run with this seed may not repeat)"
+                    f"the frame at t = {t / NS:.2f} s was older than frame_window when asked for; scored the one at "
+                    f"{frame[0] / NS:.2f} s (a run with this seed may not repeat)"
                 )
             return frame
         raise TimeoutError(
-            f"no camera frame stamped after t = {t:.2f} s within {self.p['image_timeout']} s (is the towel scene "
-            "loaded?)"
+            f"no camera frame stamped after t = {t / NS:.2f} s within {self.p['image_timeout']} s (is the towel "
+            "scene loaded?)"
         )
 
-    def _thumbnail_before(self, t: float) -> np.ndarray | None:
+    def _thumbnail_before(self, t: int) -> np.ndarray | None:
         with self.lock:
             before = [img for stamp, img in self.thumbnails if stamp <= t]
         return before[-1] if before else None
 
-    def _write_video(self, rollout_id: str, start: float, end: float) -> None:
-        """The thumbnails stamped in [start, end] [s] as ``<rollout_id>.mp4``, at the rate they came."""
+    def _write_video(self, rollout_id: str, start: int, end: int) -> None:
+        """The thumbnails stamped in [start, end] [ns] as ``<rollout_id>.mp4``, at the rate they came."""
         with self.lock:
             # One frame per stamp: a frame that comes twice (a publisher sending it again) adds no time.
             shots = list({stamp: img for stamp, img in self.thumbnails if start <= stamp <= end}.items())
         if len(shots) < 2:
             return
-        fps = 1.0 / float(np.median(np.diff([stamp for stamp, _ in shots])))
+        fps = NS / float(np.median(np.diff([stamp for stamp, _ in shots])))
         write_mp4(confined_path(self.rollout_dir, f"{rollout_id}.mp4"), [img for _, img in shots], fps)
 
     # ----------------------------------------------------------- scoring
@@ -226,9 +248,9 @@ class RewardEvaluator(Node):
         if n == 0 or len(right.joint_accelerations) != 7 * n:
             raise ValueError("towel_fold needs the joint accelerations of both arms, with the same number of samples")
         acc = np.hstack([np.reshape(left.joint_accelerations, (n, 7)), np.reshape(right.joint_accelerations, (n, 7))])
-        start = time_to_sec(left.start_time)
-        end = start + (n - 1) * left.dt
-        stamp, rgb, depth = self._frame_after(end + self.p["settle_time"])
+        start = time_to_ns(left.start_time)
+        end = start + round((n - 1) * left.dt * NS)
+        stamp, rgb, depth = self._frame_after(end + round(self.p["settle_time"] * NS))
         if self.K is None:
             raise ValueError("no /camera/depth/camera_info received")
         total, terms = towel_reward(rgb, depth, self.K, acc)
@@ -239,7 +261,7 @@ class RewardEvaluator(Node):
             "side_b": fit.b,
             "fill_ratio": fit.ratio,
             "wrinkle_slope": -r_wrinkle(depth, mask, self.K, wrinkle_weight=1.0),
-            "frame_time": stamp,
+            "frame_time": stamp / NS,
         }
         if self.p["save_images"]:
             self.rollout_dir.mkdir(parents=True, exist_ok=True)
@@ -283,6 +305,8 @@ class RewardEvaluator(Node):
             if not np.isfinite(r.reward):
                 raise ValueError(f"the reward is not finite ({r.reward})")
             r.success, r.message = True, "ok"
+            details = [f"{k} {v:.4g}" for k, v in terms.items()] + [f"{k} {v:.4g}" for k, v in metrics.items()]
+            self.get_logger().info(f"rollout {r.rollout_id!r}: reward {r.reward:.4f} ({', '.join(details)})")
         except (ValueError, TimeoutError) as exc:
             r.success, r.message, r.reward = False, str(exc), float("nan")
             self.get_logger().warning(f"rollout {r.rollout_id!r} not scored: {exc}")

@@ -27,7 +27,7 @@ from sensor_msgs.msg import JointState
 from tf2_msgs.msg import TFMessage
 
 from symlearn_ros.nodes.cdr import JointStateCodec
-from symlearn_ros.nodes.common import CONTROL_SUB_QOS, Param, declare_parameters, run_node, sec_to_time
+from symlearn_ros.nodes.common import CONTROL_SUB_QOS, Param, declare_parameters, run_node
 from symlearn_ros.nodes.rt_loop import FastTake, RtLoopNode
 from symlearn_ros.robot.link_transforms import LinkTransform, LinkTransforms
 from symlearn_ros.robot.model import DualArmModel, find_robot_dir
@@ -109,7 +109,8 @@ class RobotStatePublisher(RtLoopNode):
             taken = self.fast.take(0.1)
             if not taken:
                 continue
-            t, names, position, _ = self.codec.decode(taken[-1][1])  # only the newest state is published
+            stamp_ns, names, position, _ = self.codec.decode(taken[-1][1])  # only the newest state is published
+            t = stamp_ns * 1e-9
             if t < next_t - period:  # the clock went back (the simulator restarted)
                 next_t = -np.inf
             if t + 1e-9 < next_t:
@@ -117,7 +118,8 @@ class RobotStatePublisher(RtLoopNode):
             q = self._positions(names, position)
             if q is None or not np.all(np.isfinite(q)):
                 continue
-            self.pub_tf.publish(tf_message(self.tree.moving(q), sec_to_time(t)))
+            stamp = Time(sec=stamp_ns // 1_000_000_000, nanosec=stamp_ns % 1_000_000_000)
+            self.pub_tf.publish(tf_message(self.tree.moving(q), stamp))
             next_t = t + period
 
 

@@ -55,7 +55,7 @@ from trajectory_msgs.msg import JointTrajectory
 from sim_bridge.world import SimWorld
 from symlearn_msgs.action import Demonstrate
 from symlearn_msgs.srv import ResetSim
-from symlearn_ros.nodes.cdr import Float64ArrayCodec, JointStateCodec
+from symlearn_ros.nodes.cdr import EffortCommandCodec, JointStateCodec
 from symlearn_ros.nodes.common import (
     CONTROL_QOS,
     CONTROL_SUB_QOS,
@@ -375,13 +375,14 @@ class SimBridge(RtLoopNode):
             self.rt_node.create_subscription(JointTrajectory, f"/{arm}/gripper_command", lambda _m: None, 10)
             for arm in ARMS
         ]
-        self.effort_codec = Float64ArrayCodec(7)
+        self.effort_codec = EffortCommandCodec(7)
         self.state_codec = JointStateCodec(self.model.joint_names)
         self.fast = FastTake(self.rt_node, self.cmd_subs + grippers)
         self.commands = [np.zeros(7), np.zeros(7)]
         self.command_time = [-np.inf, -np.inf]
         self.applied = [np.zeros(7), np.zeros(7)]
         self.steps = 0
+        self.state_ns = 0  # stamp [ns] of the joint state published last (the one the commands answer)
         self.holds = 0
         self._start_loop("sim_loop")
         self.get_logger().info(
@@ -398,6 +399,7 @@ class SimBridge(RtLoopNode):
         """
         w = self.world
         stamp = sec_to_time(w.time)
+        self.state_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
         self.pub_joints.publish(
             self.state_codec.encode(stamp.sec, stamp.nanosec, w.arms.q, w.arms.dq, np.concatenate(self.applied))
         )
@@ -417,13 +419,17 @@ class SimBridge(RtLoopNode):
             self.camera.publish(stamp, *images, self.world.scene.camera.K)
 
     def _take_commands(self, timeout: float) -> list[bool]:
-        """Take queued commands; returns which arms sent one."""
+        """Take queued commands; returns which arms answered the current state (or sent an untagged one).
+
+        An answer to an older state (see :class:`~symlearn_ros.nodes.cdr.EffortCommandCodec`) becomes the
+        arm's last command but is not the answer waited for.
+        """
         got = [False, False]
         for index, raw in self.fast.take(timeout):
             if index >= len(ARMS):
                 self.events.schedule_gripper(ARMS[index - len(ARMS)], raw)
                 continue
-            data = self.effort_codec.decode(raw)
+            data, answers = self.effort_codec.decode(raw)
             if data.shape != (7,) or not np.all(np.isfinite(data)):
                 self.get_logger().warning(
                     f"ignored a {ARMS[index]} effort command with {data.size} values (need 7 finite torques)",
@@ -432,7 +438,7 @@ class SimBridge(RtLoopNode):
                 continue
             self.commands[index] = data
             self.command_time[index] = self.world.time
-            got[index] = True
+            got[index] = got[index] or answers is None or answers == self.state_ns
             self._late[index] = False
         return got
 

@@ -147,6 +147,7 @@ class ArmRolloutExecutor:
         #: Why the last rollout was aborted (None while it runs or after success).
         self.failure: str | None = None
         self._started = False
+        self._finished = False  # every sample recorded, outcome not yet taken
         self._sample_times = np.zeros(0)
         self._recorded: list[tuple[np.ndarray, np.ndarray]] = []
         self._joint_run: JointTrajectoryRun | None = None
@@ -155,8 +156,9 @@ class ArmRolloutExecutor:
     # --------------------------------------------------------------- status
     @property
     def active(self) -> bool:
-        """Whether a motion runs: a rollout approaching or tracking, or a joint trajectory not yet judged."""
-        return self._track is not None or self._joint_run is not None
+        """Whether a motion runs: a rollout approaching, tracking or with its outcome not yet taken, or a joint
+        trajectory not yet judged."""
+        return self._track is not None or self._finished or self._joint_run is not None
 
     @property
     def hold_position(self) -> np.ndarray | None:
@@ -171,7 +173,7 @@ class ArmRolloutExecutor:
 
     def tracking_error(self) -> float:
         """End-effector distance [m] from the commanded point at the rollout's latest sample time (0 before it)."""
-        if self._track is None or not self._recorded:
+        if (self._track is None and not self._finished) or not self._recorded:
             return 0.0
         k = len(self._recorded) - 1
         arm_model = self.model.arm_model(self.arm)
@@ -192,14 +194,14 @@ class ArmRolloutExecutor:
     def progress(self, t: float) -> float:
         """Fraction of the current rollout executed at time ``t``, in [0, 1]."""
         if self._track is None:
-            return 0.0
+            return 1.0 if self._finished else 0.0
         ref = self._track.reference
         return float(np.clip((t - ref.t0) / max(ref.t_end - ref.t0, 1e-9), 0.0, 1.0))
 
     @property
     def done(self) -> bool:
-        """Whether every sample of the current rollout has been recorded."""
-        return self._track is not None and len(self._recorded) >= self._sample_times.size
+        """Whether every sample of the current rollout has been recorded (until :meth:`outcome` takes it)."""
+        return self._finished
 
     # ----------------------------------------------------------------- plan
     def begin(self, plan: RolloutPlan) -> None:
@@ -210,6 +212,7 @@ class ArmRolloutExecutor:
         self._recorded = []
         self.failure = None
         self._started = False
+        self._finished = False
 
     def take_start(self) -> bool:
         """True once, at the first command of the current rollout's tracking (its start time has come).
@@ -311,8 +314,27 @@ class ArmRolloutExecutor:
         """Switch to a planned joint trajectory (cheap, like :meth:`begin`); it runs until ``run.code`` is set."""
         self._joint_run = run
 
+    def rebase(self, shift: float) -> None:
+        """Count time from ``shift`` [s] later: every later time passed in is ``shift`` smaller.
+
+        Only while holding (:attr:`hold_position`): a hold commands the same at any time, so only the last
+        state's time moves.
+
+        Raises
+        ------
+        RuntimeError
+            If a motion runs or the arm is still coming to rest.
+        """
+        if self.hold_position is None:
+            raise RuntimeError("the time base can change only while the arm holds")
+        self._last_t -= shift
+
     def cancel(self) -> None:
-        """Abandon the current rollout or joint trajectory and hold where the arm is."""
+        """Abandon the current rollout (a finished one's outcome too) or joint trajectory; hold where the arm is."""
+        self._drop_motion()
+        self._finished = False
+
+    def _drop_motion(self) -> None:
         self._approach = self._track = self._stop = self._joint_run = None
         self._hold_q = None
 
@@ -329,7 +351,7 @@ class ArmRolloutExecutor:
             if self._joint_run is not None:  # its client learns it from the run's verdict
                 self._joint_run.code = PATH_TOLERANCE_VIOLATED
                 self._joint_run.message = "the arm was moved to another configuration (simulator reset)"
-            self.cancel()
+            self._drop_motion()  # a rollout whose samples were all recorded keeps its outcome
         if self._joint_run is not None:
             run = self._joint_run
             tau = run.command(t, q, dq)
@@ -350,6 +372,9 @@ class ArmRolloutExecutor:
                 self._recorded.append(
                     (np.asarray(q, dtype=float).copy(), self._track.reference.evaluate(self._sample_times[k])[2])
                 )
+            if len(self._recorded) == self._sample_times.size:  # the last point: come to rest from the next step
+                self._approach = self._track = None
+                self._finished = True
             return tau
         if self._stop is not None:
             if t <= self._stop.reference.t_end:
@@ -367,7 +392,8 @@ class ArmRolloutExecutor:
         )
 
     def outcome(self) -> RolloutOutcome:
-        """The finished rollout's outcome; the arm then comes to rest and holds.
+        """The finished rollout's outcome (taken once; the arm comes to rest from the step after the last point,
+        whenever this is called, so that the motion does not depend on when its outcome is read).
 
         While tracking, the state at every rollout sample time ``start + i dt`` is
         recorded; the outcome is the executed end-effector path, the tracking
@@ -385,5 +411,5 @@ class ArmRolloutExecutor:
         acc = np.stack([r[1] for r in self._recorded])
         executed, _ = self.model.fk_path(self.arm, q)
         errors = np.linalg.norm(executed - self._targets, axis=1)
-        self._approach = self._track = None
+        self._finished = False
         return RolloutOutcome(executed, errors, q, acc)
