@@ -758,3 +758,8 @@ def test_reward_evaluator_pairs_colour_and_depth_in_either_order_and_keeps_frame
     assert ev.frames.first_after(t0 + 300_000_000) is None
     ev._on_image(image(t0 + 400_000_000, True), "depth")
     assert ev.frames.first_after(t0 + 300_000_000)[0] == t0 + 400_000_000
+    assert ev.frames.missing_before(t0 + 600_000_000) is None
+    for t in (t0 + 1_400_000_000, t0 + 1_600_000_000):  # the frames from t0 + 0.8 s to t0 + 1.2 s were lost
+        ev._on_image(image(t, False), "rgb")
+        ev._on_image(image(t, True), "depth")
+    assert ev.frames.missing_before(t0 + 1_400_000_000) == t0 + 600_000_000

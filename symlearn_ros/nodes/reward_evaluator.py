@@ -114,24 +114,35 @@ class StampedFrames:
         self.frames: deque[tuple[int, np.ndarray, np.ndarray]] = deque()
         self.pending: dict[int, dict[str, np.ndarray]] = {}  # a colour or depth image waiting for its other half
 
-    def add(self, t: int, kind: str, image: np.ndarray, window: int) -> bool:
-        """Add ``image`` ("rgb" or "depth") of stamp ``t``; keep ``window`` [ns]; whether a frame is complete."""
+    def add(self, t: int, kind: str, image: np.ndarray, window: int) -> tuple[bool, list[int]]:
+        """Add ``image`` ("rgb" or "depth") of stamp ``t``, keeping ``window`` [ns]: whether its frame is
+        complete, and the stamps of halves given up (older than the window without their other half)."""
         halves = self.pending.setdefault(t, {})
         halves[kind] = image
-        for old in [k for k in self.pending if k < t - 2 * NS]:  # a half whose other half was lost
+        lost = [k for k in self.pending if k < t - window]
+        for old in lost:
             del self.pending[old]
         if len(halves) < 2:
-            return False
+            return False, lost
         del self.pending[t]
         bisect.insort(self.frames, (t, halves["rgb"], halves["depth"]), key=lambda frame: frame[0])
         while self.frames[0][0] < self.frames[-1][0] - window:
             self.frames.popleft()
-        return True
+        return True, lost
 
     def first_after(self, t: int) -> tuple[int, np.ndarray, np.ndarray] | None:
         """The first frame stamped at or after ``t`` [ns], or None (none yet, or an earlier one lacks a half)."""
         frame = next((f for f in self.frames if f[0] >= t), None)
         return None if frame is None or any(t <= k < frame[0] for k in self.pending) else frame
+
+    def missing_before(self, t: int) -> int | None:
+        """The stamp [ns] of the frame before the one at ``t`` if frames between them are missing (a gap of more
+        than 1.5 times the usual spacing: lost before they reached this buffer), else None."""
+        stamps = [f[0] for f in self.frames]
+        i = stamps.index(t)
+        if i == 0 or len(stamps) < 3:
+            return None
+        return stamps[i - 1] if t - stamps[i - 1] > 1.5 * float(np.median(np.diff(stamps))) else None
 
 
 class RewardEvaluator(Node):
@@ -178,14 +189,23 @@ class RewardEvaluator(Node):
             if kind == "rgb":
                 small = (image.shape[1] // 2, image.shape[0] // 2)
                 self.thumbnails.append((t, cv2.resize(image, small, interpolation=cv2.INTER_AREA)))
-            if self.frames.add(t, kind, image, round(self.p["frame_window"] * NS)):
+            complete, lost = self.frames.add(t, kind, image, round(self.p["frame_window"] * NS))
+            if complete:
                 self.frame_arrived.notify_all()
+        for stamp in lost:
+            self.get_logger().warning(f"the frame at t = {stamp / NS:.3f} s lost one of its images: not scored")
 
     def _frame_after(self, t: int) -> tuple[int, np.ndarray, np.ndarray]:
         """The first colour + depth frame stamped at or after sim time ``t`` [ns], waiting up to ``image_timeout``."""
         with self.frame_arrived:
             frame = self.frame_arrived.wait_for(lambda: self.frames.first_after(t), self.p["image_timeout"])
             dropped = frame is not None and frame is self.frames.frames[0] and frame[0] > t + NS // 2
+            gap = None if frame is None or dropped else self.frames.missing_before(frame[0])
+        if gap is not None:
+            self.get_logger().warning(
+                f"frames between t = {gap / NS:.3f} s and {frame[0] / NS:.3f} s never arrived (the evaluator fell "
+                "behind its camera queue?): scored the one after them (a run with this seed may not repeat)"
+            )
         if frame is not None:
             if dropped:  # the frames at t had left the window before the learner asked
                 self.get_logger().warning(
@@ -305,7 +325,7 @@ class RewardEvaluator(Node):
             if not np.isfinite(r.reward):
                 raise ValueError(f"the reward is not finite ({r.reward})")
             r.success, r.message = True, "ok"
-            details = [f"{k} {v:.4g}" for k, v in terms.items()] + [f"{k} {v:.4g}" for k, v in metrics.items()]
+            details = [f"{k} {v:.4g}" for k, v in terms.items()] + [f"{k} {v:.10g}" for k, v in metrics.items()]
             self.get_logger().info(f"rollout {r.rollout_id!r}: reward {r.reward:.4f} ({', '.join(details)})")
         except (ValueError, TimeoutError) as exc:
             r.success, r.message, r.reward = False, str(exc), float("nan")
