@@ -9,11 +9,14 @@ proposed again (the same rollouts) after ``retry_pause`` seconds, so a run
 waits for a restarted node instead of losing updates. At the end the final
 mean policy is executed once and the report written. A stop request ends the
 run after its current rollout; that iteration is proposed again on resume.
+:class:`RunWorker` runs the learner's runs one after another on one thread.
 """
 
 from __future__ import annotations
 
+import queue
 import threading
+from collections.abc import Callable
 from pathlib import Path
 from typing import Protocol
 
@@ -153,3 +156,48 @@ class RunLoop:
                 f"![{p.stem}]({Path('../../rollouts') / p.name})" for p in images if p.stem.endswith("r000_after")
             )
         write_run_report(run, demos, extra)
+
+
+class RunWorker:
+    """Runs ``target(run)`` for one run at a time, every run on the same long-lived daemon thread.
+
+    It has the ``is_alive`` and ``join`` of the thread per run that it replaces. A new thread per run made
+    the learner's resident memory grow run after run: glibc's allocator keeps what each new thread's fits,
+    plots and messages fragmented (docs/reliability.md, "Soak benchmark").
+
+    Parameters
+    ----------
+    target : callable
+        Drives one run to its end; it must not raise (``RunLoop.run`` records failures in the run).
+    name : str
+        The thread's name.
+    """
+
+    def __init__(self, target: Callable[[LearningRun], None], name: str = "learning") -> None:
+        self._target = target
+        self._runs: queue.SimpleQueue[LearningRun] = queue.SimpleQueue()
+        self._idle = threading.Event()
+        self._idle.set()
+        self.thread = threading.Thread(target=self._serve, name=name, daemon=True)
+        self.thread.start()
+
+    def start(self, run: LearningRun) -> None:
+        """Start ``run`` (the caller has made sure that no run is in progress)."""
+        self._idle.clear()
+        self._runs.put(run)
+
+    def is_alive(self) -> bool:
+        """Whether a run is in progress."""
+        return not self._idle.is_set()
+
+    def join(self, timeout: float | None = None) -> bool:
+        """Wait until no run is in progress, at most ``timeout`` seconds; return whether none is."""
+        return self._idle.wait(timeout)
+
+    def _serve(self) -> None:
+        while True:
+            run = self._runs.get()
+            try:
+                self._target(run)
+            finally:
+                self._idle.set()

@@ -411,7 +411,7 @@ def nodes(tmp_path_factory):
         yield types.SimpleNamespace(data=data, **made)
     finally:
         learner = made.get("learner")
-        if learner is not None and learner.worker is not None:
+        if learner is not None:
             learner.stop_requested.set()
             learner.worker.join(timeout=30)
         for name, node in made.items():

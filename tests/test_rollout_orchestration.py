@@ -32,7 +32,7 @@ from symlearn_ros.rollout_orchestration import (
     Score,
 )
 from symlearn_ros.run import RunConfig, interrupted_runs, read_state, resume_run, start_run
-from symlearn_ros.run_loop import RunLoop
+from symlearn_ros.run_loop import RunLoop, RunWorker
 from symlearn_ros.sim_clock import SimClock
 
 #: Sim seconds per tick, and wall seconds between ticks.
@@ -406,3 +406,25 @@ def test_the_sim_clock_wakes_a_wait_at_its_alarm_and_on_notify():
     assert not notified.wait(0.2)  # nothing told the clock
     clock.notify()
     assert notified.wait(1.0) and clock.silent_for() < 5.0
+
+
+def test_run_worker_runs_every_run_on_its_one_thread():
+    """Runs started one after another all run on the worker's one thread (a new thread per run made the
+    learner's resident memory grow, docs/reliability.md); ``is_alive`` holds while a run is in progress."""
+    threads = []
+
+    def target(finish: threading.Event) -> None:
+        threads.append(threading.current_thread())
+        finish.wait(30.0)
+
+    worker = RunWorker(target)
+    for _ in range(3):
+        assert not worker.is_alive()
+        finish = threading.Event()
+        worker.start(finish)
+        assert worker.is_alive()
+        finish.set()
+        assert worker.join(30.0)
+    assert not worker.is_alive()
+    assert threads == [worker.thread] * 3
+    assert worker.thread.is_alive() and worker.thread.daemon

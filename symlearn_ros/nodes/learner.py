@@ -3,7 +3,8 @@
 ``~/start_learning`` (symlearn_msgs/StartLearning) validates the request,
 loads the task's recorded demonstrations, fits the ProMPs, estimates or
 selects the symmetry surface, builds the strategy (DL, SL or RSL) and starts
-the run in a worker thread; it answers at once with the run id. For every
+the run on its worker thread (one long-lived thread runs every run, see
+:class:`~symlearn_ros.run_loop.RunWorker`); it answers at once with the run id. For every
 rollout the worker resets the scene (towel), sends both arms' Cartesian
 rollouts to ``/left/arm_executor`` and ``/right/arm_executor`` with one common
 start time, asks ``/reward_evaluator/evaluate`` for the reward, and after each
@@ -51,7 +52,7 @@ from symlearn_ros.run import (
     start_run,
     surface_summary,
 )
-from symlearn_ros.run_loop import RunLoop
+from symlearn_ros.run_loop import RunLoop, RunWorker
 from symlearn_ros.sim_clock import SimClock
 from symlearn_ros.storage import confined_path
 from symlearn_ros.tasks import task_spec
@@ -118,7 +119,6 @@ class Learner(Node):
         self.runs_dir.mkdir(parents=True, exist_ok=True)
         self.demos = DemoStore(self.data_dir)
         self.lock = threading.Lock()
-        self.worker: threading.Thread | None = None
         self.stop_requested = threading.Event()
         self.current: LearningRun | None = None
         self.last_progress: dict[str, LearningProgress] = {}
@@ -140,6 +140,7 @@ class Learner(Node):
             self.stop_requested,
             self.get_logger(),
         )
+        self.worker = RunWorker(self.loop.run)
         self.create_service(StartLearning, "~/start_learning", self._on_start, callback_group=group)
         self.create_service(Trigger, "~/stop", self._on_stop, callback_group=group)
         self.create_service(LearningStatus, "~/status", self._on_status, callback_group=group)
@@ -188,7 +189,7 @@ class Learner(Node):
     # ------------------------------------------------------------ services
     def _on_start(self, request: StartLearning.Request, response: StartLearning.Response) -> StartLearning.Response:
         with self.lock:
-            if self.worker is not None and self.worker.is_alive():
+            if self.worker.is_alive():
                 response.accepted, response.message = (
                     False,
                     f"run {self.current.run_id if self.current else '?'} is still running; call ~/stop first",
@@ -206,8 +207,7 @@ class Learner(Node):
                 return response
             self.current = run
             self.stop_requested.clear()
-            self.worker = threading.Thread(target=self.loop.run, args=(run,), name="learning", daemon=True)
-            self.worker.start()
+            self.worker.start(run)
         response.accepted, response.run_id = True, run.run_id
         response.message = _start_message(run)
         self.get_logger().info(f"run {run.run_id}: {response.message}")
@@ -232,7 +232,7 @@ class Learner(Node):
         return start_run(self.runs_dir, config, demos)
 
     def _on_stop(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        if self.worker is None or not self.worker.is_alive():
+        if not self.worker.is_alive():
             response.success, response.message = False, "no run in progress"
             return response
         self.stop_requested.set()
