@@ -9,11 +9,14 @@ proposed again (the same rollouts) after ``retry_pause`` seconds, so a run
 waits for a restarted node instead of losing updates. At the end the final
 mean policy is executed once and the report written. A stop request ends the
 run after its current rollout; that iteration is proposed again on resume.
-:class:`RunWorker` runs the learner's runs one after another on one thread.
+:class:`RunWorker` runs the learner's runs one after another on one thread;
+after each report :func:`release_freed_memory` gives the heap back to the OS.
 """
 
 from __future__ import annotations
 
+import ctypes
+import gc
 import queue
 import threading
 from collections.abc import Callable
@@ -26,6 +29,36 @@ from symlearn_ros.demos import DemoStore
 from symlearn_ros.report import write_run_report
 from symlearn_ros.rollout_orchestration import DualArmRollouts, Log, RolloutRequest
 from symlearn_ros.run import LearningRun
+
+
+def _glibc_malloc_trim() -> Callable[[int], int] | None:
+    """glibc's ``malloc_trim``, or None where the C library has none (musl, macOS, Windows)."""
+    try:
+        trim = ctypes.CDLL(None).malloc_trim
+    except (OSError, TypeError, AttributeError):  # TypeError: Windows has no CDLL(None)
+        return None
+    trim.argtypes, trim.restype = [ctypes.c_size_t], ctypes.c_int
+    return trim
+
+
+_MALLOC_TRIM = _glibc_malloc_trim()
+
+
+def release_freed_memory() -> bool:
+    """Free the garbage cycles a run report leaves and return the heap's free memory to the OS.
+
+    A report's figures leave reference cycles that only a full collection frees, and glibc keeps what is
+    freed in its arenas for later allocations; ``malloc_trim(0)`` gives their free pages back. Without both,
+    the learner's resident memory grew at the end of every run (docs/reliability.md, "Soak benchmark").
+    Without glibc only the collection is done.
+
+    Returns
+    -------
+    bool
+        Whether ``malloc_trim`` returned memory to the OS (False without glibc).
+    """
+    gc.collect()
+    return _MALLOC_TRIM is not None and bool(_MALLOC_TRIM(0))
 
 
 class RunObserver(Protocol):
@@ -97,6 +130,7 @@ class RunLoop:
                 self._iteration(run)
             self._score_mean_policy(run)
             self._write_report(run)
+            release_freed_memory()
             self.observer.progress(run, f"report: {run.run_dir / 'report.md'}")
             self.log.info(f"run {run.run_id} complete; report in {run.run_dir / 'report.md'}")
         except Exception as exc:

@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 from reliability_helpers import write_teacher_demos
 
+from symlearn_ros import run_loop
 from symlearn_ros.demos import DemoStore
 from symlearn_ros.rollout_orchestration import (
     ArmGoal,
@@ -32,7 +33,7 @@ from symlearn_ros.rollout_orchestration import (
     Score,
 )
 from symlearn_ros.run import RunConfig, interrupted_runs, read_state, resume_run, start_run
-from symlearn_ros.run_loop import RunLoop, RunWorker
+from symlearn_ros.run_loop import RunLoop, RunWorker, release_freed_memory
 from symlearn_ros.sim_clock import SimClock
 
 #: Sim seconds per tick, and wall seconds between ticks.
@@ -340,6 +341,31 @@ def test_a_run_records_failed_rollouts_with_the_lowest_reward_and_completes(robo
         state["history"][1]["failed"] == [] and state["final_mean"]["success"] and state["final_mean"]["reward"] == -1.0
     )
     assert observer.messages[0] == "started" and observer.messages[-1].startswith("report: ") and observer.updates == 2
+
+
+def test_the_freed_memory_is_released_once_the_report_is_written(robot, tmp_path, monkeypatch):
+    """After a run's report is written the learner collects its garbage cycles and trims the heap (the
+    learner's resident memory grew at every report, docs/reliability.md)."""
+    write_teacher_demos(tmp_path, "path_plane", 3)
+    store = DemoStore(tmp_path)
+    run = start_run(
+        tmp_path / "runs", RunConfig("SL", "path_plane", "plane", 1, 3, 0, 0.0, 1), store.load_task("path_plane", 100)
+    )
+    reports = []
+    monkeypatch.setattr(run_loop, "release_freed_memory", lambda: reports.append((run.run_dir / "report.md").is_file()))
+    RunLoop(
+        rollouts(robot()), Observer(), store, tmp_path / "rollouts", 0.0, threading.Event(), logging.getLogger("test")
+    ).run(run)
+    assert reports == [True]
+
+
+def test_releasing_freed_memory_returns_cleanly_with_and_without_glibc(monkeypatch):
+    assert isinstance(release_freed_memory(), bool)
+    trims = []
+    monkeypatch.setattr(run_loop, "_MALLOC_TRIM", lambda pad: trims.append(pad) or 1)
+    assert release_freed_memory() and trims == [0]
+    monkeypatch.setattr(run_loop, "_MALLOC_TRIM", None)  # no glibc (musl, macOS, Windows)
+    assert release_freed_memory() is False
 
 
 def test_an_iteration_without_a_scored_rollout_is_proposed_again(robot, tmp_path):
