@@ -9,11 +9,17 @@ proposed again (the same rollouts) after ``retry_pause`` seconds, so a run
 waits for a restarted node instead of losing updates. At the end the final
 mean policy is executed once and the report written. A stop request ends the
 run after its current rollout; that iteration is proposed again on resume.
+:class:`RunWorker` runs the learner's runs one after another on one thread;
+after each report :func:`release_freed_memory` gives the heap back to the OS.
 """
 
 from __future__ import annotations
 
+import ctypes
+import gc
+import queue
 import threading
+from collections.abc import Callable
 from pathlib import Path
 from typing import Protocol
 
@@ -23,6 +29,36 @@ from symlearn_ros.demos import DemoStore
 from symlearn_ros.report import write_run_report
 from symlearn_ros.rollout_orchestration import DualArmRollouts, Log, RolloutRequest
 from symlearn_ros.run import LearningRun
+
+
+def _glibc_malloc_trim() -> Callable[[int], int] | None:
+    """glibc's ``malloc_trim``, or None where the C library has none (musl, macOS, Windows)."""
+    try:
+        trim = ctypes.CDLL(None).malloc_trim
+    except (OSError, TypeError, AttributeError):  # TypeError: Windows has no CDLL(None)
+        return None
+    trim.argtypes, trim.restype = [ctypes.c_size_t], ctypes.c_int
+    return trim
+
+
+_MALLOC_TRIM = _glibc_malloc_trim()
+
+
+def release_freed_memory() -> bool:
+    """Free the garbage cycles a run report leaves and return the heap's free memory to the OS.
+
+    A report's figures leave reference cycles that only a full collection frees, and glibc keeps what is
+    freed in its arenas for later allocations; ``malloc_trim(0)`` gives their free pages back. Without both,
+    the learner's resident memory grew at the end of every run (docs/reliability.md, "Soak benchmark").
+    Without glibc only the collection is done.
+
+    Returns
+    -------
+    bool
+        Whether ``malloc_trim`` returned memory to the OS (False without glibc).
+    """
+    gc.collect()
+    return _MALLOC_TRIM is not None and bool(_MALLOC_TRIM(0))
 
 
 class RunObserver(Protocol):
@@ -94,6 +130,7 @@ class RunLoop:
                 self._iteration(run)
             self._score_mean_policy(run)
             self._write_report(run)
+            release_freed_memory()
             self.observer.progress(run, f"report: {run.run_dir / 'report.md'}")
             self.log.info(f"run {run.run_id} complete; report in {run.run_dir / 'report.md'}")
         except Exception as exc:
@@ -153,3 +190,48 @@ class RunLoop:
                 f"![{p.stem}]({Path('../../rollouts') / p.name})" for p in images if p.stem.endswith("r000_after")
             )
         write_run_report(run, demos, extra)
+
+
+class RunWorker:
+    """Runs ``target(run)`` for one run at a time, every run on the same long-lived daemon thread.
+
+    It has the ``is_alive`` and ``join`` of the thread per run that it replaces. A new thread per run made
+    the learner's resident memory grow run after run: glibc's allocator keeps what each new thread's fits,
+    plots and messages fragmented (docs/reliability.md, "Soak benchmark").
+
+    Parameters
+    ----------
+    target : callable
+        Drives one run to its end; it must not raise (``RunLoop.run`` records failures in the run).
+    name : str
+        The thread's name.
+    """
+
+    def __init__(self, target: Callable[[LearningRun], None], name: str = "learning") -> None:
+        self._target = target
+        self._runs: queue.SimpleQueue[LearningRun] = queue.SimpleQueue()
+        self._idle = threading.Event()
+        self._idle.set()
+        self.thread = threading.Thread(target=self._serve, name=name, daemon=True)
+        self.thread.start()
+
+    def start(self, run: LearningRun) -> None:
+        """Start ``run`` (the caller has made sure that no run is in progress)."""
+        self._idle.clear()
+        self._runs.put(run)
+
+    def is_alive(self) -> bool:
+        """Whether a run is in progress."""
+        return not self._idle.is_set()
+
+    def join(self, timeout: float | None = None) -> bool:
+        """Wait until no run is in progress, at most ``timeout`` seconds; return whether none is."""
+        return self._idle.wait(timeout)
+
+    def _serve(self) -> None:
+        while True:
+            run = self._runs.get()
+            try:
+                self._target(run)
+            finally:
+                self._idle.set()
