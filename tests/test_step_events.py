@@ -41,7 +41,9 @@ def test_a_carrying_rollout_grasps_at_its_start_and_releases_at_its_last_point(t
         goal = ExecuteRollout.Goal()
         r = goal.rollout
         r.rollout_id, r.arm, r.dt, r.release_at_end = "carry", "left", DT, True
-        r.start_time = sec_to_time(client.sim_time() + 1.0)
+        # From the reset's own stamp, well after it: the client's /clock view can lag the sim by seconds under
+        # load (seen: 7 s), and the goal can arrive seconds of sim time after the reset.
+        r.start_time = sec_to_time(time_to_sec(reset.stamp) + 10.0)
         r.positions = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in path]
         _, result = client.send_goal(ExecuteRollout, "/left/arm_executor/execute_rollout", goal, timeout=120)
         assert result.result.success, result.result.message
