@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 import rclpy
-from builtin_interfaces.msg import Time
+from builtin_interfaces.msg import Duration, Time
 from geometry_msgs.msg import Point
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
@@ -342,19 +342,23 @@ def array_to_points(arr: np.ndarray) -> list[Point]:
     return [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in np.asarray(arr, dtype=float).reshape(-1, 3)]
 
 
-def time_to_sec(t: Time) -> float:
-    """builtin_interfaces/Time → seconds."""
+def time_to_sec(t: Time | Duration) -> float:
+    """builtin_interfaces/Time (or Duration) → seconds."""
     return t.sec + t.nanosec * 1e-9
 
 
 def sec_to_time(seconds: float) -> Time:
     """Seconds (>= 0) → builtin_interfaces/Time, rounded to the nanosecond."""
-    ns = int(round(seconds * 1e9))
+    return ns_to_time(int(round(seconds * 1e9)))
+
+
+def ns_to_time(ns: int) -> Time:
+    """Integer nanoseconds (>= 0) → builtin_interfaces/Time, exactly."""
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
-def time_to_ns(t: Time) -> int:
-    """builtin_interfaces/Time → integer nanoseconds."""
+def time_to_ns(t: Time | Duration) -> int:
+    """builtin_interfaces/Time (or Duration) → integer nanoseconds, exactly."""
     return t.sec * 1_000_000_000 + t.nanosec
 
 
@@ -381,8 +385,7 @@ class MotionClock:
 
     def to_msg(self, seconds: float) -> Time:
         """The builtin_interfaces/Time ``seconds`` after the origin, rounded to the nanosecond."""
-        ns = self.origin_ns + int(round(seconds * 1e9))
-        return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+        return ns_to_time(self.origin_ns + int(round(seconds * 1e9)))
 
     def move_origin(self, stamp_ns: int) -> float:
         """Count from ``stamp_ns`` [ns] on; returns by how many seconds every time went down."""

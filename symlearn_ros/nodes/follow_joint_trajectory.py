@@ -25,7 +25,7 @@ from control_msgs.action import FollowJointTrajectory
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from trajectory_msgs.msg import JointTrajectoryPoint
 
-from symlearn_ros.nodes.common import time_to_ns
+from symlearn_ros.nodes.common import time_to_ns, time_to_sec
 from symlearn_ros.robot.joint_trajectory import (
     INVALID_GOAL,
     INVALID_JOINTS,
@@ -152,7 +152,7 @@ class FollowJointTrajectoryServer:
         path = self.path_defaults.resolve(_tolerances(goal.path_tolerance), ex.joint_names, "path_tolerance")
         target = self.goal_defaults.resolve(_tolerances(goal.goal_tolerance), ex.joint_names, "goal_tolerance")
         points = [
-            Waypoint(pt.positions, pt.velocities, pt.accelerations, _seconds(pt.time_from_start))
+            Waypoint(pt.positions, pt.velocities, pt.accelerations, time_to_sec(pt.time_from_start))
             for pt in goal.trajectory.points
         ]
         waypoints = order_waypoints(goal.trajectory.joint_names, ex.joint_names, points, q_now, path.position)
@@ -165,7 +165,7 @@ class FollowJointTrajectoryServer:
                 f"({t_now:.3f} s of sim time); it must start now or later (stamp 0 means now)",
             )
         reference = JointTrajectoryReference(max(stamp, t_now), q_now, waypoints)  # on ex.clock
-        time_tolerance = _seconds(goal.goal_time_tolerance) or p["goal_time_tolerance"]
+        time_tolerance = time_to_sec(goal.goal_time_tolerance) or p["goal_time_tolerance"]
         return JointTrajectoryRun(ex.model, ex.arm, reference, path, target, time_tolerance)
 
     def destroy(self) -> None:
@@ -178,11 +178,6 @@ def _tolerances(tolerances) -> list[tuple[str, float, float]]:
     return [(t.name, t.position, t.velocity) for t in tolerances]
 
 
-def _seconds(d: Duration) -> float:
-    """builtin_interfaces/Duration -> seconds."""
-    return d.sec + d.nanosec * 1e-9
-
-
 def _point(
     positions: np.ndarray, velocities: np.ndarray, accelerations: np.ndarray | None, time_from_start: float
 ) -> JointTrajectoryPoint:
@@ -190,7 +185,7 @@ def _point(
     if accelerations is not None:
         point.accelerations = accelerations.tolist()
     ns = int(round(time_from_start * 1e9))
-    point.time_from_start.sec, point.time_from_start.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+    point.time_from_start = Duration(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
     return point
 
 

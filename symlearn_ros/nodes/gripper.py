@@ -15,6 +15,8 @@ from __future__ import annotations
 from builtin_interfaces.msg import Duration, Time
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from symlearn_ros.nodes.common import time_to_ns
+
 #: The gripper joint's positions: closed (pinching what lies under it) and open.
 GRIPPER_CLOSED, GRIPPER_OPEN = 0.0, 1.0
 
@@ -40,6 +42,6 @@ def read_gripper_command(arm: str, msg: JointTrajectory) -> tuple[bool, int]:
     if list(msg.joint_names) != [f"{arm}_gripper"] or len(msg.points) != 1 or len(msg.points[0].positions) != 1:
         raise ValueError(f"a gripper command is one point of the joint {arm}_gripper")
     point = msg.points[0]
-    stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-    offset_ns = point.time_from_start.sec * 1_000_000_000 + point.time_from_start.nanosec
+    stamp_ns = time_to_ns(msg.header.stamp)
+    offset_ns = time_to_ns(point.time_from_start)
     return point.positions[0] > 0.5 * (GRIPPER_CLOSED + GRIPPER_OPEN), stamp_ns + offset_ns if stamp_ns else 0

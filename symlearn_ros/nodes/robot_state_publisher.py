@@ -27,7 +27,7 @@ from sensor_msgs.msg import JointState
 from tf2_msgs.msg import TFMessage
 
 from symlearn_ros.nodes.cdr import JointStateCodec
-from symlearn_ros.nodes.common import CONTROL_SUB_QOS, Param, declare_parameters, run_node
+from symlearn_ros.nodes.common import CONTROL_SUB_QOS, Param, declare_parameters, ns_to_time, run_node
 from symlearn_ros.nodes.rt_loop import FastTake, RtLoopNode
 from symlearn_ros.robot.link_transforms import LinkTransform, LinkTransforms
 from symlearn_ros.robot.model import DualArmModel, find_robot_dir
@@ -118,8 +118,7 @@ class RobotStatePublisher(RtLoopNode):
             q = self._positions(names, position)
             if q is None or not np.all(np.isfinite(q)):
                 continue
-            stamp = Time(sec=stamp_ns // 1_000_000_000, nanosec=stamp_ns % 1_000_000_000)
-            self.pub_tf.publish(tf_message(self.tree.moving(q), stamp))
+            self.pub_tf.publish(tf_message(self.tree.moving(q), ns_to_time(stamp_ns)))
             next_t = t + period
 
 

@@ -65,6 +65,7 @@ from symlearn_ros.nodes.common import (
     declare_parameters,
     run_node,
     sec_to_time,
+    time_to_ns,
 )
 from symlearn_ros.nodes.gripper import read_gripper_command
 from symlearn_ros.nodes.rt_loop import FastTake, RtLoopNode
@@ -399,7 +400,7 @@ class SimBridge(RtLoopNode):
         """
         w = self.world
         stamp = sec_to_time(w.time)
-        self.state_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
+        self.state_ns = time_to_ns(stamp)
         self.pub_joints.publish(
             self.state_codec.encode(stamp.sec, stamp.nanosec, w.arms.q, w.arms.dq, np.concatenate(self.applied))
         )
