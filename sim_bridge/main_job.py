@@ -329,6 +329,14 @@ def run(args: argparse.Namespace) -> int:
     n_demos, updates, rollouts, reuse = protocol
     out = Path(args.out or Path("symlearn_data") / f"main-{time.strftime('%Y%m%d-%H%M%S')}").resolve()
     data = out / "data"
+    if (data / "demos").exists() and any((data / "demos").iterdir()):
+        # The learner takes every demonstration of the task in its data folder: an earlier job's would join these.
+        print(
+            f"main job refused: {out} already holds demonstrations of an earlier job ({data / 'demos'}); give a "
+            "new --out, or remove that folder",
+            file=sys.stderr,
+        )
+        return 2
     params = system_params(data)
     params["sim_bridge"].update(
         task="towel_fold",

@@ -1,9 +1,11 @@
-"""The main job's learning check: the last iteration's rollouts against START's confidence interval."""
+"""The main job: its learning check (the last iteration's rollouts against START's confidence interval) and its report folder."""
+
+import argparse
 
 import numpy as np
 import pytest
 
-from sim_bridge.main_job import learning_check
+from sim_bridge.main_job import learning_check, run
 
 
 def _history(*iterations):
@@ -26,3 +28,14 @@ def test_rollouts_not_executed_are_counted_per_iteration_and_left_out_of_the_mea
     assert check["worst_not_executed"] == pytest.approx(0.2) and not check["executed_ok"]
     assert check["end"] == pytest.approx(-2.0)
     assert learning_check(_history([-4.0] * 9 + [nan], [-2.0] * 10))["executed_ok"]  # 1 in 10 is allowed
+
+
+def test_a_report_folder_with_an_earlier_jobs_demonstrations_is_refused_before_any_node_starts(tmp_path, capsys):
+    """The learner learns from every demonstration of the task in its data folder: a reused --out would mix
+    an earlier job's demonstrations into this one's (5 became 10), and the report would not say so."""
+    (tmp_path / "data" / "demos" / "towel_fold_000").mkdir(parents=True)
+    code = run(argparse.Namespace(out=str(tmp_path), quick=True, seed=0))
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "already holds demonstrations" in err and str(tmp_path / "data" / "demos") in err
+    assert not (tmp_path / "logs").exists()  # no node was started
