@@ -26,7 +26,8 @@ Modes (parameter ``mode``):
 In both modes a watchdog holds the arms (gravity compensation plus damping,
 so they come to rest instead of falling) when an arm's commands are older
 than ``watchdog_timeout`` seconds of sim time; torque saturation and joint
-limits are enforced on every step whatever arrives.
+limits are enforced on every step whatever arrives. With nothing to do, the
+lockstep slows to ``idle_rate`` steps per wall second (:mod:`~symlearn_ros.nodes.idle`).
 """
 
 from __future__ import annotations
@@ -67,6 +68,7 @@ from symlearn_ros.nodes.common import (
     sec_to_time,
 )
 from symlearn_ros.nodes.gripper import read_gripper_command
+from symlearn_ros.nodes.idle import RESET_HOLD, IdlePacer, watch_arm_goals
 from symlearn_ros.nodes.rt_loop import FastTake, RtLoopNode
 from symlearn_ros.robot.model import ARMS, DualArmModel, find_robot_dir
 
@@ -113,6 +115,21 @@ PARAMS = [
     Param("seed", 0, "seed of the cloth and the camera noise", range=(0, 2**31 - 1)),
     Param("task", "", "task whose scene is loaded at start (e.g. towel_fold)"),
     Param("robot_dir", "", "folder with baxter_dual_arm.urdf/.yaml (default: installed share/symlearn_ros/urdf)"),
+    Param(
+        "idle_rate",
+        20.0,
+        "lockstep, with no arm goal, demonstration, reset or gripper command: at most this many control steps per "
+        "wall second (default 20: ~2 % of a core for the bridge and both executors; states 50 ms apart, well "
+        "within the executors' 0.2 s fresh-state check; /clock 5 steps = 0.25 s apart at the default rates, within "
+        "the learner's 1 s silent-clock check; 100000: no pacing)",
+        range=(10.0, 100000.0),
+    ),
+    Param(
+        "idle_after",
+        2.0,
+        "lockstep: wall seconds of full speed after the last activity before idle pacing starts",
+        range=(0.0, 3600.0),
+    ),
 ]
 #: Wall time [s] between two feedback messages of a demonstration (and two looks for a cancel request).
 FEEDBACK_PERIOD = 0.05
@@ -214,6 +231,7 @@ class StepEvents:
         """
         box: list = []
         done = threading.Event()
+        self.sim.pacer.touch("world change")
         with self._lock:
             self._changes.append((change, box, done))
         while not done.wait(0.1):
@@ -240,6 +258,7 @@ class StepEvents:
             self._grippers = [g for g in self._grippers if g[2] != arm or g[0] <= due]
             self._grippers.append((due, self._arrivals, arm, open_))
             self._grippers.sort()
+        self.sim.pacer.touch("gripper command")
 
     def apply(self) -> None:
         """Apply the queued changes, then the gripper commands due by the current state (loop thread)."""
@@ -359,6 +378,8 @@ class SimBridge(RtLoopNode):
         self.pub_description.publish(String(data=(Path(robot_dir) / "baxter_dual_arm.urdf").read_text()))
         self.camera = SimCamera(self.get_namespace(), self.context.get_domain_id())
         self.create_service(ResetSim, "~/reset", self._on_reset, callback_group=self.group)
+        self.pacer = IdlePacer(p["idle_rate"], p["idle_after"], RESET_HOLD, self.get_logger().info)
+        watch_arm_goals(self, self.pacer, callback_group=self.group)
         self.events = StepEvents(self)
         self.demonstrations = Demonstrations(self)
 
@@ -496,11 +517,15 @@ class SimBridge(RtLoopNode):
                 if not self.world.teaching and not self.demonstrations.ended.is_set():
                     self.demonstrations.ended.set()  # the demonstration's goal returns at once
             self.steps += 1
+            if lockstep:
+                self.pacer.set_active("demonstration", self.world.teaching)
+                self.pacer.pace()
 
     # ------------------------------------------------------------ services
     def _on_reset(self, request: ResetSim.Request, response: ResetSim.Response) -> ResetSim.Response:
         """Reset the world at the loop's next step boundary (:class:`StepEvents`); answer once it is done."""
         q = list(request.joint_positions) or None
+        self.pacer.reset()
 
         def reset() -> tuple[tuple[str, float], str]:
             what = self.world.reset(request.task, request.seed, request.demo_index, request.demo_count, q)

@@ -1,0 +1,176 @@
+"""Idle pacing of the lockstep simulation: a session with nothing to do costs a few % of a core, not 1.5 cores.
+
+In lockstep the simulation races sim time: it integrates as soon as both arms answered a state, and the
+bridge and both executors then use about 1.5 cores for as long as a session runs, doing nothing. When
+nothing happens (no arm goal, demonstration, reset or gripper command), :class:`IdlePacer` makes the loop
+wait after each step so that it runs at most ``idle_rate`` control steps per wall second; the executors
+follow, answering each state as ever. The world is not frozen: every wait in the system is on sim time,
+the learner and the executors take a silent clock or a missing fresh ``/joint_states`` for a dead
+simulator, and each effort command is tagged with the stamp of the state it answers, so the loop keeps
+stepping, publishing and waiting for the answers, only slower. Physics is the same steps at any pace.
+
+What counts as activity, the reset rule and the defaults: :class:`IdlePacer` and the bridge's
+parameters ``idle_rate`` and ``idle_after``. Realtime mode is not paced (it paces itself to real time).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+
+from action_msgs.msg import GoalStatus, GoalStatusArray
+from rclpy.node import Node
+from rclpy.qos import qos_profile_action_status_default
+
+from symlearn_ros.robot.model import ARMS
+
+#: Longest wall time [s] a reset keeps the simulation at full speed while no arm goal follows it.
+RESET_HOLD = 30.0
+#: Goal states in which a goal counts as active (action_msgs/GoalStatus).
+ACTIVE_STATES = frozenset({GoalStatus.STATUS_ACCEPTED, GoalStatus.STATUS_EXECUTING, GoalStatus.STATUS_CANCELING})
+
+
+#: The arms' actions whose goals keep the simulation at full speed: ``(reason, action name)``.
+ARM_ACTIONS = [
+    action
+    for arm in ARMS
+    for action in (
+        (f"{arm} rollout", f"/{arm}/arm_executor/execute_rollout"),
+        (f"{arm} joint trajectory", f"/{arm}_arm_controller/follow_joint_trajectory"),
+    )
+]
+
+
+def any_goal_active(msg: GoalStatusArray) -> bool:
+    """Whether an action server's status list (``<action>/_action/status``) has a goal accepted, executing or
+    being canceled."""
+    return any(s.status in ACTIVE_STATES for s in msg.status_list)
+
+
+class IdlePacer:
+    """Whether the lockstep loop runs at full speed or paced, and the pacing wait itself.
+
+    Active (full speed) while any source of activity is on (:meth:`set_active`: an arm's action goal, a
+    demonstration), after a momentary one (:meth:`touch`: a gripper command, a world change) and for
+    ``idle_after`` wall seconds after the last of these ended. After a reset (:meth:`reset`) it also stays
+    active until an arm goal started (the orchestration times a rollout from the reset's stamp: the pace
+    changes no physics, but the world keeps one pace from the reset to the goal), or ``reset_hold`` wall
+    seconds passed (a reset by hand that no goal follows). Idle, :meth:`pace` waits until ``1 / rate`` wall
+    seconds after its previous return, on an event that any activity sets: the loop wakes at once. Each
+    switch is logged. Thread-safe: the signals come from the node's executor, :meth:`pace` from the loop.
+
+    Parameters
+    ----------
+    rate : float
+        Largest number of control steps per wall second while idle.
+    after : float
+        Wall seconds after the last activity before the pace drops.
+    reset_hold : float
+        Longest wall time [s] a reset keeps full speed while no arm goal follows it.
+    log : callable
+        Takes each switch's log line.
+    clock : callable
+        Wall time [s] (monotonic; injected by the tests).
+    """
+
+    def __init__(
+        self,
+        rate: float,
+        after: float,
+        reset_hold: float,
+        log: Callable[[str], None],
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.rate, self.after, self.reset_hold, self._log, self._clock = rate, after, reset_hold, log, clock
+        self._lock = threading.Lock()
+        self._wake = threading.Event()
+        self._sources: dict[str, bool] = {}  # reason -> on
+        self._last = clock()  # when the last activity ended (start-up counts as one)
+        self._reset_at: float | None = None  # a reset still waiting for an arm goal
+        self._tick = self._last  # when the previous pause ended
+        self._touched = "start-up"  # the last momentary activity
+        self.idle = False
+        self.switches = 0  # to idle and back, counted (the tests read the log)
+
+    def set_active(self, reason: str, on: bool, arm_goal: bool = False) -> None:
+        """Turn the activity ``reason`` on or off (an ``arm_goal`` turned on ends a reset's hold)."""
+        with self._lock:
+            if self._sources.get(reason, False) and not on:
+                self._last = self._clock()
+            self._sources[reason] = on
+            if on and arm_goal:
+                self._reset_at = None
+        if on:
+            self._wake.set()
+
+    def touch(self, reason: str) -> None:
+        """A momentary activity (a gripper command, a world change): full speed for ``after`` from now."""
+        with self._lock:
+            self._last, self._touched = self._clock(), reason
+        self._wake.set()
+
+    def reset(self) -> None:
+        """A reset: full speed until an arm goal started, at most ``reset_hold`` from now."""
+        with self._lock:
+            self._reset_at = self._clock()
+        self.touch("reset")
+
+    def _why_active(self, now: float) -> str | None:
+        """The reason for full speed at ``now``, None if idle (under the lock)."""
+        on = [reason for reason, active in self._sources.items() if active]
+        if on:
+            return ", ".join(sorted(on))
+        if self._reset_at is not None:
+            if now - self._reset_at < self.reset_hold:
+                return "reset, until an arm goal"
+            self._reset_at = None
+        if now - self._last < self.after:
+            return self._touched
+        return None
+
+    def check(self) -> bool:
+        """Whether the loop is idle now; logs a switch."""
+        now = self._clock()
+        with self._lock:
+            why = self._why_active(now)
+            quiet = now - self._last
+        if why is None and not self.idle:
+            self.idle, self._tick = True, now
+            self._wake.clear()
+            self.switches += 1
+            self._log(
+                f"idle: pacing the lockstep at {self.rate:g} steps/s "
+                f"(no goal, demonstration or reset for {quiet:.1f} s)"
+            )
+        elif why is not None and self.idle:
+            self.idle = False
+            self.switches += 1
+            self._log(f"active: full speed ({why})")
+        return self.idle
+
+    def pace(self) -> None:
+        """After a step: if idle, wait until ``1 / rate`` after the previous pause ended (activity wakes it)."""
+        if not self.check():
+            return
+        delay = self._tick + 1.0 / self.rate - self._clock()
+        if delay > 0.0 and self._wake.wait(delay):
+            self._wake.clear()
+            self.check()
+        self._tick = self._clock()
+
+
+def watch_arm_goals(node: Node, pacer: IdlePacer, **kwargs) -> list:
+    """Subscribe ``node`` to the status topics of :data:`ARM_ACTIONS` (QoS as rclpy's action servers publish
+    them: reliable, transient local, keep last 1), each turning its reason on while a goal is active;
+    ``kwargs`` go to ``create_subscription`` (a callback group). Returns the subscriptions."""
+    return [
+        node.create_subscription(
+            GoalStatusArray,
+            f"{name}/_action/status",
+            lambda msg, r=reason: pacer.set_active(r, any_goal_active(msg), arm_goal=True),
+            qos_profile_action_status_default,
+            **kwargs,
+        )
+        for reason, name in ARM_ACTIONS
+    ]
