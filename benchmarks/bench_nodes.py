@@ -13,7 +13,11 @@ Prints
 3. a learning run over the node system (RSL on ``path_plane``) and the same
    run replayed without ROS (same demonstrations, ProMPs, surface, seed: the
    rollouts of iteration 0 are identical; the rewards then differ only by
-   what the robot executes), both curves in one plot (``--out``).
+   what the robot executes), both curves in one plot (``--out``);
+4. with ``--idle-seconds N``: the CPU of each node process of an idle session
+   (every node started, nothing sent) over N wall seconds after the sim's idle
+   switch, paced (``idle_rate`` default) and unpaced, against the target of
+   issue 12 (<= 5 % of one core in total); ``--idle-only`` skips 1-3.
 """
 
 from __future__ import annotations
@@ -62,6 +66,49 @@ def lockstep_speed(
     for k in labels:
         print(f"  {k:20s} {(cpu_seconds(system.nodes[k].pid) - c0[k]) / steps * 1e6:6.0f} us CPU per control step")
     return (t1 - t0) / (w1 - w0)
+
+
+#: A line each node logs once it is ready (and the sim bridge's idle switch).
+READY = {
+    "sim_bridge": "idle: pacing the lockstep",
+    "robot_state_publisher": "/tf_static:",
+    "left_arm_executor": "arm executor ready",
+    "right_arm_executor": "arm executor ready",
+    "demo_recorder": "recording demonstrations into",
+    "reward_evaluator": "reward evaluator ready",
+    "learner": "learner ready",
+}
+#: Issue 12's target: an idle session's nodes together [% of one core].
+IDLE_TARGET = 5.0
+
+
+def idle_cpu(tmp: Path, domain: int | None, seconds: float, sim: dict, label: str) -> float:
+    """Start every node (sim bridge parameters ``sim``), wait until all are ready and the sim went idle,
+    then print each node's CPU over ``seconds`` of wall time [% of one core]; return the total."""
+    folder = tmp / label.split()[0]
+    system = NodeSystem(domain, folder / "logs", {**system_params(folder / "data"), "sim_bridge": sim})
+    system.start()
+    try:
+        deadline = time.monotonic() + 180.0
+        while not all(line in Path(system.nodes[k].log_path).read_text(errors="replace") for k, line in READY.items()):
+            if system.dead() or time.monotonic() > deadline:
+                raise RuntimeError(f"the idle session did not come up ({system.dead()} died)")
+            time.sleep(0.5)
+        c0, w0 = {k: cpu_seconds(n.pid) for k, n in system.nodes.items()}, time.monotonic()
+        time.sleep(seconds)
+        c1, w1 = {k: cpu_seconds(n.pid) for k, n in system.nodes.items()}, time.monotonic()
+    finally:
+        system.stop()
+    shares = {k: 100.0 * (c1[k] - c0[k]) / (w1 - w0) for k in c0}
+    total = sum(shares.values())
+    verdict = "met" if total <= IDLE_TARGET else "missed"
+    print(
+        f"idle session, {label}, {w1 - w0:.0f} s: {total:.1f} % of a core in total "
+        f"(target <= {IDLE_TARGET:g} %: {verdict})"
+    )
+    for k, share in shares.items():
+        print(f"  {k:22s} {share:5.1f} %")
+    return total
 
 
 def reset_scene(client, task: str) -> None:
@@ -193,10 +240,20 @@ def main() -> int:
         "--towel-seconds", type=float, default=30.0, help="lockstep measurement in the towel scene (0 skips it)"
     )
     parser.add_argument("--out", default="benchmarks/out", help="folder of the comparison plot")
+    parser.add_argument("--idle-seconds", type=float, default=0.0, help="idle-session CPU measurement (0 skips it)")
+    parser.add_argument("--idle-only", action="store_true", help="only the idle-session measurement")
+    parser.add_argument("--domain-id", type=int, default=None, help="ROS domain of the nodes (default: a free one)")
     args = parser.parse_args()
-    domain = pick_domain_id()
+    domain = pick_domain_id() if args.domain_id is None else args.domain_id
     os.environ.update(ros_environment(domain))  # this process's client joins the nodes' domain and transport
     print(f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+    if args.idle_seconds > 0:
+        with tempfile.TemporaryDirectory() as tmp:
+            idle_cpu(Path(tmp), domain, args.idle_seconds, {}, "paced (idle_rate default)")
+            idle_cpu(Path(tmp), domain, args.idle_seconds, {"idle_rate": 100000.0}, "unpaced (idle_rate 100000)")
+        print(f"load average after the idle sessions: {os.getloadavg()[0]:.2f}")
+        if args.idle_only:
+            return 0
     from symlearn_ros.ros_client import RosClient
 
     with tempfile.TemporaryDirectory() as tmp:

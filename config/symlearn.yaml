@@ -27,7 +27,7 @@ sim_bridge:
     seed: 0
     task: ""                      # scene loaded at start (towel_fold), or none
     robot_dir: ""                 # default: the installed share/symlearn_ros/urdf
-    idle_rate: 20.0               # [steps/s, wall] lockstep with no goal, demonstration or reset (100000: no pacing)
+    idle_rate: 10.0               # [steps/s, wall] lockstep with no goal, demonstration or reset (100000: no pacing)
     idle_after: 2.0               # [s, wall] after the last activity before the pace drops
 
 robot_state_publisher:

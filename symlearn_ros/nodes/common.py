@@ -61,8 +61,9 @@ PR_SET_PDEATHSIG = 1
 SHUTDOWN_GRACE = 5.0
 #: Longest wait [s] of the main thread in the executor. Python runs a signal handler (SIGTERM's) only when the
 #: main thread runs Python code, and ``executor.spin()`` keeps it in C until the next event, which an idle
-#: node may never have.
-SIGNAL_CHECK = 0.25
+#: node may never have. Each wait costs the executor's wait-set rebuild: at 0.25 s, 0.1-0.4 % of a core per
+#: idle node (measured, issue 12); at 1 s a SIGTERM is acted on within a second, well inside SHUTDOWN_GRACE.
+SIGNAL_CHECK = 1.0
 
 
 @dataclass(frozen=True)

@@ -178,7 +178,7 @@ class ClockFollower:
     def _follow(self) -> None:
         try:
             while self._running:
-                for _, msg in self._take.take(0.1):
+                for _, msg in self._take.take(0.5):  # the time-out only bounds close(): few idle wake-ups
                     self._on_time(time_to_sec(msg.clock))
                 if self._min_period:
                     time.sleep(self._min_period)

@@ -117,11 +117,11 @@ PARAMS = [
     Param("robot_dir", "", "folder with baxter_dual_arm.urdf/.yaml (default: installed share/symlearn_ros/urdf)"),
     Param(
         "idle_rate",
-        20.0,
+        10.0,
         "lockstep, with no arm goal, demonstration, reset or gripper command: at most this many control steps per "
-        "wall second (default 20: ~2 % of a core for the bridge and both executors; states 50 ms apart, well "
-        "within the executors' 0.2 s fresh-state check; /clock 5 steps = 0.25 s apart at the default rates, within "
-        "the learner's 1 s silent-clock check; 100000: no pacing)",
+        "wall second (default 10: ~3 % of a core for the bridge and both executors; joint states 0.1 s apart, half "
+        "the executors' 0.2 s fresh-state window; /clock every 5 steps = 0.5 s at the default rates, half the "
+        "learner's 1 s silent-clock limit; 100000: no pacing)",
         range=(10.0, 100000.0),
     ),
     Param(
@@ -502,6 +502,9 @@ class SimBridge(RtLoopNode):
             self.events.apply()
             self._publish_state()
             if lockstep:
+                # Idle, the pause comes while the executors answer: both answers are then taken in one wake-up.
+                self.pacer.set_active("demonstration", self.world.teaching)
+                self.pacer.pace()
                 self._wait_lockstep()
             else:
                 next_tick += period
@@ -517,9 +520,6 @@ class SimBridge(RtLoopNode):
                 if not self.world.teaching and not self.demonstrations.ended.is_set():
                     self.demonstrations.ended.set()  # the demonstration's goal returns at once
             self.steps += 1
-            if lockstep:
-                self.pacer.set_active("demonstration", self.world.teaching)
-                self.pacer.pace()
 
     # ------------------------------------------------------------ services
     def _on_reset(self, request: ResetSim.Request, response: ResetSim.Response) -> ResetSim.Response:
