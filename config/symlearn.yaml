@@ -28,7 +28,7 @@ sim_bridge:
     task: ""                      # scene loaded at start (towel_fold), or none
     robot_dir: ""                 # default: the installed share/symlearn_ros/urdf
     idle_rate: 10.0               # [steps/s, wall] lockstep with no goal, demonstration or reset (100000: no pacing)
-    idle_after: 2.0               # [s, wall] after the last activity before the pace drops
+    idle_after: 2.0               # [s, wall and sim both] after the last activity before the pace drops
 
 robot_state_publisher:
   ros__parameters:

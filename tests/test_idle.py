@@ -37,77 +37,89 @@ def pacer():
 
 
 def test_idle_only_after_idle_after_seconds_without_activity(pacer):
-    assert not pacer.check()
+    assert not pacer.check(pacer.clock.now)
     pacer.clock.now += 1.9
-    assert not pacer.check()
+    assert not pacer.check(pacer.clock.now)
     pacer.clock.now += 0.2
-    assert pacer.check()
+    assert pacer.check(pacer.clock.now)
     assert pacer.lines == ["idle: pacing the lockstep at 20 steps/s (no goal, demonstration or reset for 2.1 s)"]
 
 
 def test_an_active_source_keeps_full_speed_until_idle_after_past_its_end(pacer):
     pacer.clock.now += 5.0
-    assert pacer.check()
+    assert pacer.check(pacer.clock.now)
     pacer.set_active("left rollout", True, arm_goal=True)
-    assert not pacer.check()
+    assert not pacer.check(pacer.clock.now)
     assert pacer.lines[-1] == "active: full speed (left rollout)"
     pacer.clock.now += 60.0  # a long goal: active all along
-    assert not pacer.check()
+    assert not pacer.check(pacer.clock.now)
     pacer.set_active("left rollout", False, arm_goal=True)
     pacer.clock.now += 1.9
-    assert not pacer.check()
+    assert not pacer.check(pacer.clock.now)
     pacer.clock.now += 0.2
-    assert pacer.check()
+    assert pacer.check(pacer.clock.now)
     assert pacer.switches == 3
+
+
+def test_idle_after_counts_in_sim_time_too(pacer):
+    """On a loaded machine the sim can lag: the scoring frame a second of sim time after a rollout comes first."""
+    pacer.clock.now += 5.0
+    assert pacer.check(pacer.clock.now)
+    pacer.set_active("left rollout", True, arm_goal=True)
+    pacer.set_active("left rollout", False, arm_goal=True)
+    sim_end = pacer.clock.now
+    pacer.clock.now += 10.0  # 10 s of wall time ...
+    assert not pacer.check(sim_end + 1.9)  # ... but 1.9 s of sim time
+    assert pacer.check(sim_end + 2.1)
 
 
 def test_a_momentary_activity_gives_idle_after_seconds_and_names_itself(pacer):
     pacer.clock.now += 5.0
-    assert pacer.check()
+    assert pacer.check(pacer.clock.now)
     pacer.touch("gripper command")
-    assert not pacer.check()
+    assert not pacer.check(pacer.clock.now)
     assert pacer.lines[-1] == "active: full speed (gripper command)"
     pacer.clock.now += 2.1
-    assert pacer.check()
+    assert pacer.check(pacer.clock.now)
 
 
 def test_a_reset_keeps_full_speed_until_an_arm_goal_started_and_ended(pacer):
     pacer.reset()
     pacer.clock.now += 20.0
-    assert not pacer.check()  # far past idle_after: the reset waits for its goal
+    assert not pacer.check(pacer.clock.now)  # far past idle_after: the reset waits for its goal
     pacer.set_active("demonstration", True)
     pacer.set_active("demonstration", False)  # not an arm goal: the reset still holds
     pacer.clock.now += 5.0
-    assert not pacer.check()
+    assert not pacer.check(pacer.clock.now)
     pacer.set_active("right joint trajectory", True, arm_goal=True)
     pacer.clock.now += 5.0
-    assert not pacer.check()
+    assert not pacer.check(pacer.clock.now)
     pacer.set_active("right joint trajectory", False, arm_goal=True)
     pacer.clock.now += 2.1
-    assert pacer.check()
+    assert pacer.check(pacer.clock.now)
     assert pacer.switches == 1
 
 
 def test_a_reset_no_goal_follows_holds_full_speed_only_until_the_fallback(pacer):
     pacer.reset()
     pacer.clock.now += 29.9
-    assert not pacer.check()
+    assert not pacer.check(pacer.clock.now)
     pacer.clock.now += 0.2
-    assert pacer.check()
+    assert pacer.check(pacer.clock.now)
     pacer.clock.now += 100.0
-    assert pacer.check()  # the reset's hold is over for good
+    assert pacer.check(pacer.clock.now)  # the reset's hold is over for good
 
 
 def test_pace_waits_one_period_when_idle_and_not_at_all_when_active():
     pacer = IdlePacer(10.0, 0.0, 30.0, lambda _line: None)
     time.sleep(0.01)
     t0 = time.monotonic()
-    pacer.pace()
-    pacer.pace()
+    pacer.pace(0.0)
+    pacer.pace(0.0)
     assert time.monotonic() - t0 >= 0.19  # two periods of 0.1 s (a lower bound: load only adds)
     pacer.set_active("left rollout", True)
     for _ in range(100):
-        pacer.pace()
+        pacer.pace(0.0)
     assert not pacer.idle
 
 
@@ -117,7 +129,7 @@ def test_activity_wakes_a_pause_in_progress():
     clock.now += 1.0
     threading.Timer(0.2, pacer.touch, args=("world change",)).start()
     t0 = time.monotonic()
-    pacer.pace()
+    pacer.pace(10.0)
     assert time.monotonic() - t0 < 50.0 and not pacer.idle
 
 

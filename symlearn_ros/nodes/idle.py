@@ -18,10 +18,12 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
+from typing import Any
 
 from action_msgs.msg import GoalStatus, GoalStatusArray
 from rclpy.node import Node
 from rclpy.qos import qos_profile_action_status_default
+from rclpy.subscription import Subscription
 
 from symlearn_ros.robot.model import ARMS
 
@@ -52,10 +54,13 @@ class IdlePacer:
     """Whether the lockstep loop runs at full speed or paced, and the pacing wait itself.
 
     Active (full speed) while any source of activity is on (:meth:`set_active`: an arm's action goal, a
-    demonstration), after a momentary one (:meth:`touch`: a gripper command, a world change) and for
-    ``idle_after`` wall seconds after the last of these ended. After a reset (:meth:`reset`) it also stays
-    active until an arm goal started (the orchestration times a rollout from the reset's stamp: the pace
-    changes no physics, but the world keeps one pace from the reset to the goal), or ``reset_hold`` wall
+    demonstration), after a momentary one (:meth:`touch`: a gripper command, a world change) and until
+    ``after`` seconds of wall time and of sim time both passed since the last of these ended: the sim time
+    covers what follows a rollout on sim time (the reward evaluator's scoring frame, 1 s after its end by
+    default) on a loaded machine, where 2 s of wall time can be less than a second of sim time. After a
+    reset (:meth:`reset`) it also stays active until an arm goal started (the goal then keeps it active,
+    and ``after`` follows its end: the orchestration times a rollout from the reset's stamp, and though the
+    pace changes no physics, the world keeps one pace from the reset to the goal), or ``reset_hold`` wall
     seconds passed (a reset by hand that no goal follows). Idle, :meth:`pace` waits until ``1 / rate`` wall
     seconds after its previous return, on an event that any activity sets: the loop wakes at once. Each
     switch is logged. Thread-safe: the signals come from the node's executor, :meth:`pace` from the loop.
@@ -65,7 +70,7 @@ class IdlePacer:
     rate : float
         Largest number of control steps per wall second while idle.
     after : float
-        Wall seconds after the last activity before the pace drops.
+        Seconds (wall and sim, both) after the last activity before the pace drops.
     reset_hold : float
         Longest wall time [s] a reset keeps full speed while no arm goal follows it.
     log : callable
@@ -87,17 +92,19 @@ class IdlePacer:
         self._wake = threading.Event()
         self._sources: dict[str, bool] = {}  # reason -> on
         self._last = clock()  # when the last activity ended (start-up counts as one)
+        self._sim = 0.0  # the latest sim time [s] (from pace)
+        self._last_sim = 0.0  # the sim time when the last activity ended
         self._reset_at: float | None = None  # a reset still waiting for an arm goal
         self._tick = self._last  # when the previous pause ended
         self._touched = "start-up"  # the last momentary activity
         self.idle = False
-        self.switches = 0  # to idle and back, counted (the tests read the log)
+        self.switches = 0  # to idle and back, so far
 
     def set_active(self, reason: str, on: bool, arm_goal: bool = False) -> None:
         """Turn the activity ``reason`` on or off (an ``arm_goal`` turned on ends a reset's hold)."""
         with self._lock:
             if self._sources.get(reason, False) and not on:
-                self._last = self._clock()
+                self._last, self._last_sim = self._clock(), self._sim
             self._sources[reason] = on
             if on and arm_goal:
                 self._reset_at = None
@@ -107,7 +114,7 @@ class IdlePacer:
     def touch(self, reason: str) -> None:
         """A momentary activity (a gripper command, a world change): full speed for ``after`` from now."""
         with self._lock:
-            self._last, self._touched = self._clock(), reason
+            self._last, self._last_sim, self._touched = self._clock(), self._sim, reason
         self._wake.set()
 
     def reset(self) -> None:
@@ -125,14 +132,15 @@ class IdlePacer:
             if now - self._reset_at < self.reset_hold:
                 return "reset, until an arm goal"
             self._reset_at = None
-        if now - self._last < self.after:
+        if now - self._last < self.after or self._sim - self._last_sim < self.after:
             return self._touched
         return None
 
-    def check(self) -> bool:
-        """Whether the loop is idle now; logs a switch."""
+    def check(self, sim_time: float) -> bool:
+        """Whether the loop is idle now, at sim time ``sim_time`` [s]; logs a switch."""
         now = self._clock()
         with self._lock:
+            self._sim = sim_time
             why = self._why_active(now)
             quiet = now - self._last
         if why is None and not self.idle:
@@ -149,18 +157,19 @@ class IdlePacer:
             self._log(f"active: full speed ({why})")
         return self.idle
 
-    def pace(self) -> None:
-        """After a step: if idle, wait until ``1 / rate`` after the previous pause ended (activity wakes it)."""
-        if not self.check():
+    def pace(self, sim_time: float) -> None:
+        """After publishing the state of ``sim_time`` [s]: if idle, wait until ``1 / rate`` after the previous
+        pause ended (activity wakes it)."""
+        if not self.check(sim_time):
             return
         delay = self._tick + 1.0 / self.rate - self._clock()
         if delay > 0.0 and self._wake.wait(delay):
             self._wake.clear()
-            self.check()
+            self.check(sim_time)
         self._tick = self._clock()
 
 
-def watch_arm_goals(node: Node, pacer: IdlePacer, **kwargs) -> list:
+def watch_arm_goals(node: Node, pacer: IdlePacer, **kwargs: Any) -> list[Subscription]:
     """Subscribe ``node`` to the status topics of :data:`ARM_ACTIONS` (QoS as rclpy's action servers publish
     them: reliable, transient local, keep last 1), each turning its reason on while a goal is active;
     ``kwargs`` go to ``create_subscription`` (a callback group). Returns the subscriptions."""

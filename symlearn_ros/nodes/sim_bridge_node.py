@@ -127,7 +127,8 @@ PARAMS = [
     Param(
         "idle_after",
         2.0,
-        "lockstep: wall seconds of full speed after the last activity before idle pacing starts",
+        "lockstep: seconds of full speed, of wall time and of sim time both, after the last activity before idle "
+        "pacing starts (the sim time covers a towel rollout's scoring frame, reward_evaluator's settle_time after it)",
         range=(0.0, 3600.0),
     ),
 ]
@@ -504,7 +505,7 @@ class SimBridge(RtLoopNode):
             if lockstep:
                 # Idle, the pause comes while the executors answer: both answers are then taken in one wake-up.
                 self.pacer.set_active("demonstration", self.world.teaching)
-                self.pacer.pace()
+                self.pacer.pace(self.world.time)
                 self._wait_lockstep()
             else:
                 next_tick += period
