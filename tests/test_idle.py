@@ -49,7 +49,7 @@ def test_an_active_source_keeps_full_speed_until_idle_after_past_its_end(pacer):
     pacer.clock.now += 5.0
     assert pacer.check(pacer.clock.now)
     pacer.set_active("left rollout", True, arm_goal=True)
-    assert not pacer.check(pacer.clock.now)
+    assert not pacer.check(pacer.clock.now) and pacer.is_active("left rollout")
     assert pacer.lines[-1] == "active: full speed (left rollout)"
     pacer.clock.now += 60.0  # a long goal: active all along
     assert not pacer.check(pacer.clock.now)
@@ -213,3 +213,22 @@ def test_idle_the_sim_time_is_bounded_a_goal_wakes_it_and_a_reset_holds_full_spe
         assert status == GoalStatus.STATUS_SUCCEEDED, result.error_string
         wait_for(lambda: _log(system).count("idle: pacing") == 3, 120, "idle after the goal that followed the reset")
         assert system.dead() == []
+
+
+@pytest.mark.timeout(400)
+def test_an_executor_that_dies_with_a_goal_active_does_not_keep_the_sim_at_full_speed(tmp_path):
+    with node_system(tmp_path, LABELS, PARAMS, wait_services=("/sim_bridge/reset",)) as (system, client):
+        for arm in ("left", "right"):
+            wait_for(lambda a=arm: client.node.count_publishers(f"/{a}_effort_controller/commands"), 60, arm)
+        wait_for(lambda: "idle: pacing" in _log(system), 120, "the idle switch")
+
+        def send() -> None:
+            try:
+                _send_trajectory(client, "left", 60)
+            except Exception:  # its executor is killed: the goal never ends
+                pass
+
+        threading.Thread(target=send, daemon=True).start()
+        wait_for(lambda: "active: full speed (left joint trajectory)" in _log(system), 120, "the goal to wake the sim")
+        system.kill("left_arm_executor")
+        wait_for(lambda: _log(system).count("idle: pacing") == 2, 120, "idle again without the dead executor's goal")

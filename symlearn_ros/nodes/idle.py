@@ -21,6 +21,7 @@ from collections.abc import Callable
 from typing import Any
 
 from action_msgs.msg import GoalStatus, GoalStatusArray
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import qos_profile_action_status_default
 from rclpy.subscription import Subscription
@@ -29,6 +30,8 @@ from symlearn_ros.robot.model import ARMS
 
 #: Longest wall time [s] a reset keeps the simulation at full speed while no arm goal follows it.
 RESET_HOLD = 30.0
+#: Wall seconds between two looks for arm action servers gone with a goal active (:func:`watch_arm_goals`).
+GONE_CHECK = 2.0
 #: Goal states in which a goal counts as active (action_msgs/GoalStatus).
 ACTIVE_STATES = frozenset({GoalStatus.STATUS_ACCEPTED, GoalStatus.STATUS_EXECUTING, GoalStatus.STATUS_CANCELING})
 
@@ -111,6 +114,11 @@ class IdlePacer:
         if on:
             self._wake.set()
 
+    def is_active(self, reason: str) -> bool:
+        """Whether the activity ``reason`` is on."""
+        with self._lock:
+            return self._sources.get(reason, False)
+
     def touch(self, reason: str) -> None:
         """A momentary activity (a gripper command, a world change): full speed for ``after`` from now."""
         with self._lock:
@@ -172,8 +180,10 @@ class IdlePacer:
 def watch_arm_goals(node: Node, pacer: IdlePacer, **kwargs: Any) -> list[Subscription]:
     """Subscribe ``node`` to the status topics of :data:`ARM_ACTIONS` (QoS as rclpy's action servers publish
     them: reliable, transient local, keep last 1), each turning its reason on while a goal is active;
-    ``kwargs`` go to ``create_subscription`` (a callback group). Returns the subscriptions."""
-    return [
+    ``kwargs`` go to ``create_subscription`` (a callback group). An executor that died with a goal active
+    sends no status again: every :data:`GONE_CHECK` wall seconds a reason whose server is gone turns off.
+    Returns the subscriptions."""
+    subs = [
         node.create_subscription(
             GoalStatusArray,
             f"{name}/_action/status",
@@ -183,3 +193,11 @@ def watch_arm_goals(node: Node, pacer: IdlePacer, **kwargs: Any) -> list[Subscri
         )
         for reason, name in ARM_ACTIONS
     ]
+
+    def forget_gone() -> None:
+        for (reason, _), sub in zip(ARM_ACTIONS, subs):
+            if pacer.is_active(reason) and node.count_publishers(sub.topic_name) == 0:
+                pacer.set_active(reason, False)
+
+    node.create_timer(GONE_CHECK, forget_gone, clock=Clock(clock_type=ClockType.STEADY_TIME), **kwargs)
+    return subs
