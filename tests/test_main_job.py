@@ -1,4 +1,4 @@
-"""The main job: its learning check (the last iteration's rollouts against START's confidence interval) and its report folder."""
+"""The main job: its learning check (last iteration against START's confidence interval) and its report folder."""
 
 import argparse
 
