@@ -13,6 +13,10 @@ in one step. A recording that never finished (recorder killed, stopped after
 a few samples) therefore never looks like a demonstration: :meth:`DemoStore.list`
 reports it as partial and :meth:`DemoStore.load_task` does not use it.
 
+:func:`collect_task_demos` turns demonstrations' arrays into the learner's
+:class:`TaskDemos`, wherever they come from: this store, the recorder's
+``~/get`` service (a learner on another host) or a run's own copy.
+
 The bag is written with the ``rosbags`` package (rosbag2's recorder is not
 available with the wheels); ``rclpy.serialization.deserialize_message`` and
 ``ros2 bag`` read it.
@@ -21,8 +25,10 @@ available with the wheels); ``rclpy.serialization.deserialize_message`` and
 from __future__ import annotations
 
 import shutil
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 from rosbags.interfaces import Qos
@@ -38,6 +44,8 @@ DEMO_FORMAT = "symlearn_ros.demo"
 DEMO_VERSION = 1
 #: Fewest samples a demonstration must have to be usable.
 MIN_SAMPLES = 20
+#: The numeric arrays of a ``demo.npz`` (its other entries are strings: format, name, task, joint_names; and version).
+DEMO_ARRAYS = ("t", "q", "ee_left", "ee_right", "quat_left", "quat_right")
 
 _TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 
@@ -88,6 +96,8 @@ class TaskDemos:
         One message per demonstration that was skipped and why.
     quat_left, quat_right : numpy.ndarray, shape (K, 4)
         End-effector orientation (x, y, z, w) at each demonstration's start.
+    arrays : dict of str to dict of str to numpy.ndarray
+        The ``demo.npz`` entries of each demonstration used, by name, as read (a run keeps a copy).
     """
 
     left: np.ndarray
@@ -96,6 +106,15 @@ class TaskDemos:
     problems: list[str]
     quat_left: np.ndarray
     quat_right: np.ndarray
+    arrays: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
+
+
+class DemoSource(Protocol):
+    """Where a learner gets a task's demonstrations: a :class:`DemoStore`, or the recorder over ROS."""
+
+    def load_task(self, task: str, n_steps: int) -> TaskDemos:
+        """The usable demonstrations of ``task`` resampled to ``n_steps``; ValueError if fewer than 2."""
+        ...
 
 
 class BagRecorder:
@@ -284,47 +303,38 @@ class DemoStore:
         """Every demonstration (finished, partial or unreadable) of ``task`` (all if empty)."""
         out = []
         for path in sorted(self.root.iterdir()):
-            if path.name.startswith(".") and path.name.endswith(".partial"):
-                name = path.name[1:].removesuffix(".partial")
-                if not task or name.startswith(task + "_"):
-                    out.append(
-                        DemoInfo(name, "", 0, 0.0, str(path / "bag"), partial=True, problem="recording did not finish")
-                    )
-                continue
-            if not path.is_dir():
-                continue
-            if path.is_symlink():  # never followed: it could lead out of the data directory
-                if not task or path.name.startswith(task + "_"):
-                    out.append(DemoInfo(path.name, "", 0, 0.0, "", problem="is a symbolic link; not used"))
-                continue
-            try:
-                data = self._read(path)
-                if task and str(data["task"]) != task:
-                    continue
-                t = np.asarray(data["t"], dtype=float).reshape(-1)
-                info = DemoInfo(
-                    path.name, str(data["task"]), int(t.size), float(t[-1] - t[0]) if t.size else 0.0, str(path / "bag")
-                )
-            except (ValueError, KeyError, TypeError, IndexError) as exc:
-                if not task or path.name.startswith(task + "_"):
-                    what = (
-                        str(exc)
-                        if isinstance(exc, ValueError)
-                        else f"{path / 'demo.npz'} lacks or has a malformed field {exc}"
-                    )
-                    out.append(DemoInfo(path.name, "", 0, 0.0, str(path / "bag"), problem=what))
-                continue
-            info.problem = bag_problem(path / "bag")  # a damaged recording is reported and not used
-            out.append(info)
+            info = self._info(path)
+            if info is not None and (
+                not task or (info.task == task if info.task else info.name.startswith(task + "_"))
+            ):
+                out.append(info)
         return out
 
+    def _info(self, path: Path) -> DemoInfo | None:
+        """What :meth:`list` reports about the entry ``path`` of the store (None: not a demonstration)."""
+        if path.name.startswith(".") and path.name.endswith(".partial"):
+            name = path.name[1:].removesuffix(".partial")
+            return DemoInfo(name, "", 0, 0.0, str(path / "bag"), partial=True, problem="recording did not finish")
+        if not path.is_dir():
+            return None
+        if path.is_symlink():  # never followed: it could lead out of the data directory
+            return DemoInfo(path.name, "", 0, 0.0, "", problem="is a symbolic link; not used")
+        try:
+            data = self._read(path)
+            t = np.asarray(data["t"], dtype=float).reshape(-1)
+            info = DemoInfo(
+                path.name, str(data["task"]), int(t.size), float(t[-1] - t[0]) if t.size else 0.0, str(path / "bag")
+            )
+        except (ValueError, KeyError, TypeError, IndexError) as exc:
+            what = (
+                str(exc) if isinstance(exc, ValueError) else f"{path / 'demo.npz'} lacks or has a malformed field {exc}"
+            )
+            return DemoInfo(path.name, "", 0, 0.0, str(path / "bag"), problem=what)
+        info.problem = bag_problem(path / "bag")  # a damaged recording is reported and not used
+        return info
+
     def _read(self, path: Path) -> dict[str, np.ndarray]:
-        data = read_npz(path / "demo.npz")
-        if str(data.get("format", "")) != DEMO_FORMAT:
-            raise ValueError(f"{path / 'demo.npz'} is not a symlearn demo")
-        if "version" not in data or data["version"].shape != () or int(data["version"]) != DEMO_VERSION:
-            raise ValueError(f"{path / 'demo.npz'} has version {data.get('version')!r}, expected {DEMO_VERSION}")
-        return data
+        return read_demo(path / "demo.npz")
 
     def load(self, name: str) -> dict[str, np.ndarray]:
         """Arrays of one demonstration (``t``, ``q``, ``ee_left``, ``ee_right``, ...).
@@ -340,59 +350,162 @@ class DemoStore:
             raise ValueError(f"demo {name!r} " + ("did not finish recording" if partial.exists() else "does not exist"))
         return self._read(path)
 
+    def get(self, name: str) -> tuple[str, dict[str, np.ndarray]]:
+        """Task and ``demo.npz`` entries of a demonstration :meth:`list` reports as usable.
+
+        Raises
+        ------
+        ValueError
+            Naming the demonstration: it does not exist, did not finish recording, is a symbolic link, or its
+            arrays or bag are unreadable.
+        """
+        info = self._info(self.root / safe_name(name, "demo name"))
+        if info is None and self.partial_dir(name).exists():
+            info = self._info(self.partial_dir(name))
+        if info is None:
+            raise ValueError(f"demo {name!r} does not exist")
+        return info.task, self._usable(info)
+
+    def _usable(self, info: DemoInfo) -> dict[str, np.ndarray]:
+        """The ``demo.npz`` entries of a listed demonstration; ValueError naming it and why it is not usable."""
+        if info.partial:
+            raise ValueError(f"demo {info.name!r} did not finish recording")
+        if info.problem:
+            raise ValueError(f"demo {info.name!r} is unusable: {info.problem}")
+        return self._read(self.root / info.name)
+
     def load_task(self, task: str, n_steps: int) -> TaskDemos:
-        """The usable demonstrations of a task, resampled uniformly in phase.
-
-        Each demonstration's end-effector paths are resampled (linear
-        interpolation in time) to ``n_steps`` samples from its first to its
-        last sample, so demonstrations of different durations share the phase
-        [0, 1] the ProMPs use.
-
-        Returns
-        -------
-        TaskDemos
+        """The usable demonstrations of a task, resampled uniformly in phase (see :func:`collect_task_demos`).
 
         Raises
         ------
         ValueError
             If fewer than 2 usable demonstrations remain (the messages say why).
         """
-        lefts, rights, names, problems, quats = [], [], [], [], []
+        demos: list[tuple[str, Mapping[str, np.ndarray] | str]] = []
         for info in self.list(task):
-            if info.partial or info.problem:
-                problems.append(f"demo {info.name!r} skipped: {info.problem}")
-                continue
             try:
-                data = self.load(info.name)
-                t = finite_array(data["t"], f"demo {info.name!r} times", ndim=1)
-                left = finite_array(data["ee_left"], f"demo {info.name!r} left path", shape=(t.size, 3))
-                right = finite_array(data["ee_right"], f"demo {info.name!r} right path", shape=(t.size, 3))
-                if t.size < MIN_SAMPLES:
-                    raise ValueError(f"demo {info.name!r} has only {t.size} samples")
-                if np.any(np.diff(t) <= 0):
-                    raise ValueError(f"demo {info.name!r} has non-increasing time stamps")
-                quat = [
-                    finite_array(
-                        data[f"quat_{arm}"], f"demo {info.name!r} {arm} orientation", shape=(None, 4), min_len=1
-                    )[0]
-                    for arm in ("left", "right")
-                ]
-                if not all(abs(np.linalg.norm(qa) - 1.0) < 1e-3 for qa in quat):
-                    raise ValueError(f"demo {info.name!r} orientations are not unit quaternions")
-            except (ValueError, KeyError, TypeError, IndexError) as exc:
-                problems.append(
-                    f"demo {info.name!r} skipped: {exc}"
-                    if isinstance(exc, ValueError)
-                    else f"demo {info.name!r} skipped: missing or malformed {exc}"
-                )
-                continue
-            grid = np.linspace(t[0], t[-1], n_steps)
-            lefts.append(np.stack([np.interp(grid, t, left[:, d]) for d in range(3)], axis=1))
-            rights.append(np.stack([np.interp(grid, t, right[:, d]) for d in range(3)], axis=1))
-            names.append(info.name)
-            quats.append(tuple(quat))
-        if len(names) < 2:
-            detail = "; ".join(problems) or "none recorded"
-            raise ValueError(f"task {task!r} needs at least 2 usable demos, found {len(names)} ({detail})")
-        q = np.array(quats)
-        return TaskDemos(np.stack(lefts), np.stack(rights), names, problems, q[:, 0], q[:, 1])
+                demos.append((info.name, self._usable(info)))
+            except ValueError as exc:
+                demos.append((info.name, str(exc)))
+        return collect_task_demos(task, demos, n_steps)
+
+
+def read_demo(path: Path) -> dict[str, np.ndarray]:
+    """The entries of a ``demo.npz`` (or of a run's copy of one), its format and version checked.
+
+    Raises
+    ------
+    ValueError
+        If it is unreadable, not a symlearn demo, or of another version.
+    """
+    data = read_npz(path)
+    if str(data.get("format", "")) != DEMO_FORMAT:
+        raise ValueError(f"{path} is not a symlearn demo")
+    if "version" not in data or data["version"].shape != () or int(data["version"]) != DEMO_VERSION:
+        raise ValueError(f"{path} has version {data.get('version')!r}, expected {DEMO_VERSION}")
+    return data
+
+
+def save_demo_copies(folder: Path, demos: TaskDemos) -> None:
+    """Write the ``demo.npz`` entries of each demonstration ``demos`` used to ``<folder>/<name>.npz`` (a run's copy).
+
+    Raises
+    ------
+    ValueError
+        If a name is not a plain file name.
+    """
+    for name, arrays in demos.arrays.items():
+        folder.mkdir(parents=True, exist_ok=True)
+        write_npz_atomic(confined_path(folder, f"{name}.npz"), **arrays)
+
+
+def load_demo_copies(folder: Path, task: str, names: Iterable[str], n_steps: int) -> TaskDemos:
+    """The :class:`TaskDemos` of the copies :func:`save_demo_copies` wrote (``names``, in that order).
+
+    Raises
+    ------
+    ValueError
+        If fewer than 2 of them are usable.
+    """
+    demos: list[tuple[str, Mapping[str, np.ndarray] | str]] = []
+    for name in names:
+        try:
+            demos.append((name, read_demo(confined_path(folder, f"{name}.npz"))))
+        except ValueError as exc:
+            demos.append((name, str(exc)))
+    return collect_task_demos(task, demos, n_steps)
+
+
+def _resampled(name: str, data: Mapping[str, np.ndarray], n_steps: int) -> tuple[np.ndarray, ...]:
+    """Left and right paths (n_steps, 3) resampled in phase and start orientations (4,) of a demonstration.
+
+    Raises
+    ------
+    ValueError, KeyError, TypeError, IndexError
+        If an array is missing, malformed, too short, not finite, or its times do not increase.
+    """
+    t = finite_array(data["t"], f"demo {name!r} times", ndim=1)
+    left = finite_array(data["ee_left"], f"demo {name!r} left path", shape=(t.size, 3))
+    right = finite_array(data["ee_right"], f"demo {name!r} right path", shape=(t.size, 3))
+    if t.size < MIN_SAMPLES:
+        raise ValueError(f"demo {name!r} has only {t.size} samples")
+    if np.any(np.diff(t) <= 0):
+        raise ValueError(f"demo {name!r} has non-increasing time stamps")
+    quat = [
+        finite_array(data[f"quat_{arm}"], f"demo {name!r} {arm} orientation", shape=(None, 4), min_len=1)[0]
+        for arm in ("left", "right")
+    ]
+    if not all(abs(np.linalg.norm(qa) - 1.0) < 1e-3 for qa in quat):
+        raise ValueError(f"demo {name!r} orientations are not unit quaternions")
+    grid = np.linspace(t[0], t[-1], n_steps)
+    left = np.stack([np.interp(grid, t, left[:, d]) for d in range(3)], axis=1)
+    right = np.stack([np.interp(grid, t, right[:, d]) for d in range(3)], axis=1)
+    return left, right, quat[0], quat[1]
+
+
+def collect_task_demos(
+    task: str, demos: Iterable[tuple[str, Mapping[str, np.ndarray] | str]], n_steps: int
+) -> TaskDemos:
+    """The usable demonstrations of a task, resampled uniformly in phase, wherever their arrays come from.
+
+    Each demonstration's end-effector paths are resampled (linear interpolation in time) to ``n_steps``
+    samples from its first to its last sample, so demonstrations of different durations share the phase
+    [0, 1] the ProMPs use.
+
+    Parameters
+    ----------
+    task : str
+        The task (for the error message).
+    demos : iterable of (str, mapping or str)
+        Each demonstration's name and either its ``demo.npz`` entries (``t`` (N,), ``ee_left``/``ee_right``
+        (N, 3), ``quat_left``/``quat_right`` (N, 4), ...) or why it cannot be used; checked and skipped here.
+    n_steps : int
+        Samples of the resampled paths.
+
+    Returns
+    -------
+    TaskDemos
+
+    Raises
+    ------
+    ValueError
+        If fewer than 2 usable demonstrations remain (the messages say why).
+    """
+    used: list[tuple[str, Mapping[str, np.ndarray], tuple[np.ndarray, ...]]] = []
+    problems = []
+    for name, data in demos:
+        if isinstance(data, str):
+            problems.append(f"demo {name!r} skipped: {data}")
+            continue
+        try:
+            used.append((name, data, _resampled(name, data, n_steps)))
+        except (ValueError, KeyError, TypeError, IndexError) as exc:
+            why = exc if isinstance(exc, ValueError) else f"missing or malformed {exc}"
+            problems.append(f"demo {name!r} skipped: {why}")
+    if len(used) < 2:
+        detail = "; ".join(problems) or "none recorded"
+        raise ValueError(f"task {task!r} needs at least 2 usable demos, found {len(used)} ({detail})")
+    left, right, quat_left, quat_right = (np.stack([u[2][i] for u in used]) for i in range(4))
+    arrays = {name: dict(data) for name, data, _ in used}
+    return TaskDemos(left, right, [u[0] for u in used], problems, quat_left, quat_right, arrays)

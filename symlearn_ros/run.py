@@ -14,6 +14,7 @@ Files in the run folder (every write atomic: temporary file, fsync, rename)::
     state.json                   configuration, history, next iteration, checkpoint name
     checkpoints/update_NNNN.npz  the strategy after NNNN updates, with the Generator state
     promp_left.npz, promp_right.npz   the ProMPs fitted to the demonstrations
+    demos/<name>.npz             the arrays of each demonstration used (as demo.npz): the report's, on resume too
 
 ``state.json`` is written after the checkpoint it names, so a crash at any
 point leaves a consistent pair: :meth:`LearningRun.resume` continues with
@@ -39,7 +40,7 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
-from symlearn_ros.demos import TaskDemos
+from symlearn_ros.demos import TaskDemos, save_demo_copies
 from symlearn_ros.estimation import (
     ESTIMATORS,
     RECOMMENDED_PARSIMONY,
@@ -492,7 +493,7 @@ def interrupted_runs(runs_dir: Path) -> list[str]:
 
 
 def start_run(runs_dir: Path, config: RunConfig, demos: TaskDemos) -> LearningRun:
-    """A new run in ``runs_dir``, named after its task, strategy, seed and the time.
+    """A new run in ``runs_dir``, named after its task, strategy, seed and the time, with a copy of its demos.
 
     Raises
     ------
@@ -504,6 +505,7 @@ def start_run(runs_dir: Path, config: RunConfig, demos: TaskDemos) -> LearningRu
     if run_dir.exists():
         raise ValueError(f"run {run_id} exists already; wait a second or resume it")
     try:
+        save_demo_copies(run_dir / "demos", demos)  # before state.json, which makes the folder a run
         return LearningRun.create(run_dir, config, demos, run_id)
     except BaseException:
         shutil.rmtree(run_dir, ignore_errors=True)  # a refused request leaves no half-made run behind

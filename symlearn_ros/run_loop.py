@@ -25,7 +25,7 @@ from typing import Protocol
 
 import numpy as np
 
-from symlearn_ros.demos import DemoStore
+from symlearn_ros.demos import DemoSource, load_demo_copies
 from symlearn_ros.report import write_run_report
 from symlearn_ros.rollout_orchestration import DualArmRollouts, Log, RolloutRequest
 from symlearn_ros.run import LearningRun
@@ -88,8 +88,8 @@ class RunLoop:
     ----------
     rollouts : DualArmRollouts
     observer : RunObserver
-    demos : DemoStore
-        The demonstrations (for the report's trajectory plot).
+    demos : DemoSource
+        The demonstrations, for the report's trajectory plot of a run that kept no copy of its own.
     images : Path
         Folder of the reward evaluator's rollout images (for the report).
     retry_pause : float
@@ -103,7 +103,7 @@ class RunLoop:
         self,
         rollouts: DualArmRollouts,
         observer: RunObserver,
-        demos: DemoStore,
+        demos: DemoSource,
         images: Path,
         retry_pause: float,
         stop: threading.Event,
@@ -182,7 +182,12 @@ class RunLoop:
         )
 
     def _write_report(self, run: LearningRun) -> None:
-        demos = self.demos.load_task(run.config.task, run.spec.n_steps)
+        copies = run.run_dir / "demos"  # a run made before runs kept their demos has none
+        demos = (
+            load_demo_copies(copies, run.config.task, run.state["demos"], run.spec.n_steps)
+            if copies.is_dir()
+            else self.demos.load_task(run.config.task, run.spec.n_steps)
+        )
         images = sorted(self.images.glob(f"{run.run_id}-*_after.png")) if self.images.is_dir() else []
         extra = ""
         if images:
