@@ -78,10 +78,11 @@ reward_evaluator:
 
 learner:
   ros__parameters:
+    demo_source: recorder         # recorder: demos over /demo_recorder/list and /get (any host); files: <data_dir>/demos
     approach_time: 2.0            # [s, sim]
     approach_time_after_reset: 0.5
     rollout_timeout: 120.0        # [s, wall]
-    service_timeout: 30.0         # [s, wall]
+    service_timeout: 30.0         # [s, wall] reset, reward and (demo_source recorder) the recorder's services
     result_grace: 5.0             # [s, sim]
     retry_pause: 2.0              # [s, wall]
     robot_dir: ""

@@ -12,9 +12,10 @@ around it by the end-effector speed and resampled at ``sample_rate``
 end-effector paths are computed by forward kinematics and saved as the
 arrays the learner reads (``<data_dir>/demos/<task>_<NNN>/``): the same
 motion gives the same arrays whenever the recording started and stopped.
-``~/list`` (ListDemos) and ``~/delete`` (DeleteDemo) manage them;
-``~/demo_paths`` (visualization_msgs/MarkerArray, latched) shows the
-recorded paths in RViz.
+``~/list`` (ListDemos) and ``~/delete`` (DeleteDemo) manage them, and
+``~/get`` (GetDemo) serves one's arrays to a learner on any host
+(:mod:`symlearn_ros.nodes.demo_source`); ``~/demo_paths``
+(visualization_msgs/MarkerArray, latched) shows the recorded paths in RViz.
 """
 
 from __future__ import annotations
@@ -32,11 +33,12 @@ from std_srvs.srv import Trigger
 from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import MarkerArray
 
-from symlearn_msgs.srv import DeleteDemo, ListDemos
+from symlearn_msgs.srv import DeleteDemo, GetDemo, ListDemos
 from symlearn_ros.demo_motion import demo_from_joints
 from symlearn_ros.demos import MIN_SAMPLES, BagRecorder, DemoRecording, DemoStore
 from symlearn_ros.nodes.cdr import JointStateCodec
 from symlearn_ros.nodes.common import LATCHED_QOS, Param, declare_parameters, run_node
+from symlearn_ros.nodes.demo_source import fill_demo_response
 from symlearn_ros.nodes.markers import path_markers
 from symlearn_ros.nodes.rt_loop import FastTake, RtLoopNode
 from symlearn_ros.robot.model import DualArmModel, find_robot_dir
@@ -122,6 +124,7 @@ class DemoRecorder(RtLoopNode):
         self.create_service(Trigger, "~/stop", self._on_stop, callback_group=group)
         self.create_service(ListDemos, "~/list", self._on_list, callback_group=group)
         self.create_service(DeleteDemo, "~/delete", self._on_delete, callback_group=group)
+        self.create_service(GetDemo, "~/get", self._on_get, callback_group=group)
         self.pub_markers = self.create_publisher(MarkerArray, "~/demo_paths", LATCHED_QOS)
         for info in self.store.list():
             if info.partial:
@@ -240,6 +243,14 @@ class DemoRecorder(RtLoopNode):
             response.n_samples.append(info.n_samples)
             response.durations.append(info.duration)
             response.bag_paths.append(info.bag_path)
+        return response
+
+    def _on_get(self, request: GetDemo.Request, response: GetDemo.Response) -> GetDemo.Response:
+        try:
+            fill_demo_response(response, *self.store.get(request.name))
+            response.success, response.message = True, f"demo {request.name}: {len(response.arrays)} arrays"
+        except (ValueError, OSError) as exc:  # unknown, partial or unusable: refused with the reason, naming it
+            response.success, response.message = False, str(exc)
         return response
 
     def _on_delete(self, request: DeleteDemo.Request, response: DeleteDemo.Response) -> DeleteDemo.Response:

@@ -1,7 +1,9 @@
 """learner: the ProMP / symmetry learner that drives the rollouts.
 
 ``~/start_learning`` (symlearn_msgs/StartLearning) validates the request,
-loads the task's recorded demonstrations, fits the ProMPs, estimates or
+gets the task's recorded demonstrations (``demo_source``: from the recorder
+over ROS, see :mod:`~symlearn_ros.nodes.demo_source`, or from the data
+folder; the run keeps a copy of them), fits the ProMPs, estimates or
 selects the symmetry surface, builds the strategy (DL, SL or RSL) and starts
 the run on its worker thread (one long-lived thread runs every run, see
 :class:`~symlearn_ros.run_loop.RunWorker`); it answers at once with the run id. For every
@@ -36,8 +38,8 @@ from visualization_msgs.msg import MarkerArray
 
 from symlearn_msgs.msg import LearningProgress
 from symlearn_msgs.srv import LearningStatus, StartLearning
-from symlearn_ros.demos import DemoStore
 from symlearn_ros.nodes.common import LATCHED_QOS, Param, declare_parameters, run_node
+from symlearn_ros.nodes.demo_source import demo_source
 from symlearn_ros.nodes.markers import path_markers, surface_markers
 from symlearn_ros.nodes.rollout_backend import RosRolloutBackend
 from symlearn_ros.nodes.rt_loop import ClockFollower
@@ -58,7 +60,19 @@ from symlearn_ros.storage import confined_path
 from symlearn_ros.tasks import task_spec
 
 PARAMS = [
-    Param("data_dir", "symlearn_data", "data directory: demos in <data_dir>/demos, runs in <data_dir>/runs"),
+    Param(
+        "data_dir",
+        "symlearn_data",
+        "data directory: runs in <data_dir>/runs (each with a copy of its demos); demos in <data_dir>/demos with "
+        "demo_source files",
+    ),
+    Param(
+        "demo_source",
+        "recorder",
+        "where a new run's demonstrations come from: recorder (/demo_recorder/list and /demo_recorder/get, so the "
+        "recorder may run on another host) or files (<data_dir>/demos, a folder shared with the recorder)",
+        choices=("recorder", "files"),
+    ),
     Param(
         "approach_time",
         2.0,
@@ -78,7 +92,12 @@ PARAMS = [
         "wall seconds after which a rollout that has not finished counts as failed",
         range=(1.0, 86400.0),
     ),
-    Param("service_timeout", 30.0, "wall seconds to wait for the reset and reward services", range=(0.1, 3600.0)),
+    Param(
+        "service_timeout",
+        30.0,
+        "wall seconds to wait for the reset and reward services, and for the recorder's (demo_source recorder)",
+        range=(0.1, 3600.0),
+    ),
     Param(
         "result_grace",
         5.0,
@@ -117,7 +136,8 @@ class Learner(Node):
         self.data_dir = Path(self.p["data_dir"])
         self.runs_dir = self.data_dir / "runs"
         self.runs_dir.mkdir(parents=True, exist_ok=True)
-        self.demos = DemoStore(self.data_dir)
+        group = ReentrantCallbackGroup()
+        self.demos = demo_source(self.p["demo_source"], self, self.data_dir, self.p["service_timeout"], group)
         self.lock = threading.Lock()
         self.stop_requested = threading.Event()
         self.current: LearningRun | None = None
@@ -126,7 +146,6 @@ class Learner(Node):
         self.clock_follower = ClockFollower(self, self.sim_clock.tick)  # not on the executor: see ClockFollower
         self.pub_progress = self.create_publisher(LearningProgress, "~/progress", LATCHED_QOS)
         self.pub_markers = self.create_publisher(MarkerArray, "~/markers", LATCHED_QOS)
-        group = ReentrantCallbackGroup()
         backend = RosRolloutBackend(self, self.p["service_timeout"], group)
         rollouts = DualArmRollouts(
             backend, self.sim_clock, self._rollout_settings(), self.stop_requested, self.get_logger()
