@@ -14,7 +14,7 @@ import time
 import rclpy
 from rclpy.action import ActionServer
 from rclpy.executors import MultiThreadedExecutor
-from std_msgs.msg import Empty
+from std_msgs.msg import Empty, Float64MultiArray, MultiArrayDimension
 
 from symlearn_msgs import action, msg, srv
 
@@ -34,6 +34,12 @@ def _respond(request, response):
     elif hasattr(response, "names"):  # ListDemos
         response.names = [request.task + "_0"]
         response.n_samples = [42]
+    elif hasattr(response, "arrays"):  # GetDemo: the name's length as a (1, 2) array
+        response.success, response.task = True, request.name
+        response.array_names = ["t"]
+        response.arrays = [Float64MultiArray(data=[float(len(request.name)), -0.0])]
+        response.arrays[0].layout.dim = [MultiArrayDimension(label="samples", size=1, stride=2)]
+        response.arrays[0].layout.dim.append(MultiArrayDimension(label="xy", size=2, stride=2))
     elif hasattr(request, "left"):  # EvaluateRollout
         response.reward.rollout_id = request.left.rollout_id
         response.reward.reward = -float(len(request.left.executed_positions))
@@ -74,6 +80,7 @@ def main() -> int:
         srv.LearningStatus,
         srv.ListDemos,
         srv.DeleteDemo,
+        srv.GetDemo,
         srv.EvaluateRollout,
         srv.ResetSim,
     ]:

@@ -100,6 +100,16 @@ def test_every_service_answers_across_processes(peer_node):
         ),
         (srv.DeleteDemo, srv.DeleteDemo.Request(name="d1"), lambda r: r.success and r.message == "d1"),
         (
+            srv.GetDemo,
+            srv.GetDemo.Request(name="valve_003"),
+            lambda r: (
+                r.success
+                and r.task == "valve_003"
+                and list(r.arrays[0].data) == [9.0, -0.0]
+                and [(d.label, d.size) for d in r.arrays[0].layout.dim] == [("samples", 1), ("xy", 2)]
+            ),
+        ),
+        (
             srv.ResetSim,
             srv.ResetSim.Request(task="towel_fold", seed=1, demo_count=3),
             lambda r: r.success and r.message == "towel_fold",
