@@ -238,7 +238,7 @@ class LearningRun:
     # ------------------------------------------------------------ create
     @classmethod
     def create(cls, run_dir: Path, config: RunConfig, demos: TaskDemos, run_id: str) -> LearningRun:
-        """Fit the ProMPs, choose the surface, build the strategy, write checkpoint 0.
+        """Fit the ProMPs, choose the surface, build the strategy, write a copy of the demos and checkpoint 0.
 
         Raises
         ------
@@ -272,22 +272,8 @@ class LearningRun:
         (run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
         promp_left.save(run_dir / "promp_left.npz")
         promp_right.save(run_dir / "promp_right.npz")
-        state = {
-            "format": RUN_FORMAT,
-            "version": RUN_VERSION,
-            "run_id": run_id,
-            "config": asdict(cfg),
-            "demos": demos.names,
-            "demo_problems": demos.problems,
-            "orientation_left": average_quaternion(demos.quat_left).tolist(),
-            "orientation_right": average_quaternion(demos.quat_right).tolist(),
-            "surface": surface_info,
-            "n_params": strategy.n_params,
-            "history": [],
-            "next_index": 0,
-            "status": "running",
-            "message": "",
-        }
+        save_demo_copies(run_dir / "demos", demos)  # before state.json, which makes the folder a run
+        state = _initial_state(run_id, cfg, demos, surface_info, strategy.n_params)
         run = cls(run_dir, state, strategy, np.random.default_rng(cfg.seed))
         run._checkpoint()
         return run
@@ -479,6 +465,28 @@ def surface_summary(state: dict[str, Any]) -> str:
     return describe_refinement(estimated, refined, record["kl_before"], record["kl_after"])
 
 
+def _initial_state(
+    run_id: str, cfg: RunConfig, demos: TaskDemos, surface: dict[str, Any], n_params: int
+) -> dict[str, Any]:
+    """The ``state.json`` of a new run before its first iteration (``surface``: how it was chosen)."""
+    return {
+        "format": RUN_FORMAT,
+        "version": RUN_VERSION,
+        "run_id": run_id,
+        "config": asdict(cfg),
+        "demos": demos.names,
+        "demo_problems": demos.problems,
+        "orientation_left": average_quaternion(demos.quat_left).tolist(),
+        "orientation_right": average_quaternion(demos.quat_right).tolist(),
+        "surface": surface,
+        "n_params": n_params,
+        "history": [],
+        "next_index": 0,
+        "status": "running",
+        "message": "",
+    }
+
+
 def interrupted_runs(runs_dir: Path) -> list[str]:
     """Ids of the runs in ``runs_dir`` whose state says running (their learner was killed); others are skipped."""
     found = []
@@ -493,7 +501,7 @@ def interrupted_runs(runs_dir: Path) -> list[str]:
 
 
 def start_run(runs_dir: Path, config: RunConfig, demos: TaskDemos) -> LearningRun:
-    """A new run in ``runs_dir``, named after its task, strategy, seed and the time, with a copy of its demos.
+    """A new run in ``runs_dir``, named after its task, strategy, seed and the time.
 
     Raises
     ------
@@ -505,7 +513,6 @@ def start_run(runs_dir: Path, config: RunConfig, demos: TaskDemos) -> LearningRu
     if run_dir.exists():
         raise ValueError(f"run {run_id} exists already; wait a second or resume it")
     try:
-        save_demo_copies(run_dir / "demos", demos)  # before state.json, which makes the folder a run
         return LearningRun.create(run_dir, config, demos, run_id)
     except BaseException:
         shutil.rmtree(run_dir, ignore_errors=True)  # a refused request leaves no half-made run behind
