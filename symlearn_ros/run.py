@@ -14,6 +14,7 @@ Files in the run folder (every write atomic: temporary file, fsync, rename)::
     state.json                   configuration, history, next iteration, checkpoint name
     checkpoints/update_NNNN.npz  the strategy after NNNN updates, with the Generator state
     promp_left.npz, promp_right.npz   the ProMPs fitted to the demonstrations
+    demos/<name>.npz             the arrays of each demonstration used (as demo.npz): the report's, on resume too
 
 ``state.json`` is written after the checkpoint it names, so a crash at any
 point leaves a consistent pair: :meth:`LearningRun.resume` continues with
@@ -39,7 +40,7 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
-from symlearn_ros.demos import TaskDemos
+from symlearn_ros.demos import TaskDemos, save_demo_copies
 from symlearn_ros.estimation import (
     ESTIMATORS,
     RECOMMENDED_PARSIMONY,
@@ -237,7 +238,7 @@ class LearningRun:
     # ------------------------------------------------------------ create
     @classmethod
     def create(cls, run_dir: Path, config: RunConfig, demos: TaskDemos, run_id: str) -> LearningRun:
-        """Fit the ProMPs, choose the surface, build the strategy, write checkpoint 0.
+        """Fit the ProMPs, choose the surface, build the strategy, write a copy of the demos and checkpoint 0.
 
         Raises
         ------
@@ -271,22 +272,8 @@ class LearningRun:
         (run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
         promp_left.save(run_dir / "promp_left.npz")
         promp_right.save(run_dir / "promp_right.npz")
-        state = {
-            "format": RUN_FORMAT,
-            "version": RUN_VERSION,
-            "run_id": run_id,
-            "config": asdict(cfg),
-            "demos": demos.names,
-            "demo_problems": demos.problems,
-            "orientation_left": average_quaternion(demos.quat_left).tolist(),
-            "orientation_right": average_quaternion(demos.quat_right).tolist(),
-            "surface": surface_info,
-            "n_params": strategy.n_params,
-            "history": [],
-            "next_index": 0,
-            "status": "running",
-            "message": "",
-        }
+        save_demo_copies(run_dir / "demos", demos)  # before state.json, which makes the folder a run
+        state = _initial_state(run_id, cfg, demos, surface_info, strategy.n_params)
         run = cls(run_dir, state, strategy, np.random.default_rng(cfg.seed))
         run._checkpoint()
         return run
@@ -476,6 +463,28 @@ def surface_summary(state: dict[str, Any]) -> str:
         return f"{estimated.describe()} (not refined)"
     refined = surface_from_params(info["kind"], record["params_after"])
     return describe_refinement(estimated, refined, record["kl_before"], record["kl_after"])
+
+
+def _initial_state(
+    run_id: str, cfg: RunConfig, demos: TaskDemos, surface: dict[str, Any], n_params: int
+) -> dict[str, Any]:
+    """The ``state.json`` of a new run before its first iteration (``surface``: how it was chosen)."""
+    return {
+        "format": RUN_FORMAT,
+        "version": RUN_VERSION,
+        "run_id": run_id,
+        "config": asdict(cfg),
+        "demos": demos.names,
+        "demo_problems": demos.problems,
+        "orientation_left": average_quaternion(demos.quat_left).tolist(),
+        "orientation_right": average_quaternion(demos.quat_right).tolist(),
+        "surface": surface,
+        "n_params": n_params,
+        "history": [],
+        "next_index": 0,
+        "status": "running",
+        "message": "",
+    }
 
 
 def interrupted_runs(runs_dir: Path) -> list[str]:
