@@ -125,3 +125,48 @@ def test_the_evaluator_scores_a_towel_from_a_camera_publishing_with(tmp_path, qo
     metrics = dict(zip(reward.metric_names, reward.metric_values))
     assert metrics["frame_time"] == FRAME_TIME and np.isfinite(reward.reward) and reward.reward <= 0.0
     assert metrics["side_a"] == pytest.approx(A_REF, rel=0.05) and metrics["side_b"] == pytest.approx(B_REF, rel=0.05)
+
+
+def test_a_frame_that_comes_before_the_first_camera_info_is_scored_once_the_info_comes(tmp_path):
+    """The camera's three topics arrive in any order: the evaluator waits for the camera info as for a frame.
+
+    Here the first camera info follows the frames by 2 s; scored at once, the rollout failed with "no
+    camera_info" (seen in a clean-clone CI run, where the info's callback ran after a frame's)."""
+    with node_system(tmp_path, labels=["reward_evaluator"], wait_services=("/reward_evaluator/evaluate",)) as (
+        _system,
+        client,
+    ):
+        topics = ("/camera/color/image_raw", "/camera/depth/image_raw", "/camera/depth/camera_info")
+        pubs = [
+            client.node.create_publisher(t, topic, RELIABLE) for t, topic in zip((Image, Image, CameraInfo), topics)
+        ]
+        wait_for(
+            lambda: all(client.node.get_subscriptions_info_by_topic(topic) for topic in topics),
+            30,
+            "the evaluator to subscribe to the camera topics",
+        )
+        *images, info = frame_messages(FRAME_TIME, "rgb8", "32FC1")
+        info_due, streaming = threading.Event(), threading.Event()
+
+        def stream() -> None:
+            while not streaming.wait(0.2):
+                for pub, msg in zip(pubs, images):
+                    pub.publish(msg)
+                if info_due.is_set():
+                    pubs[2].publish(info)
+
+        thread = threading.Thread(target=stream, daemon=True)
+        thread.start()
+        timer = threading.Timer(2.0, info_due.set)
+        timer.start()
+        try:
+            request = EvaluateRollout.Request(
+                task="towel_fold", left=rollout_result("left"), right=rollout_result("right")
+            )
+            reward = client.call(EvaluateRollout, "/reward_evaluator/evaluate", request, timeout=90.0).reward
+        finally:
+            timer.cancel()
+            streaming.set()
+            thread.join()
+    assert reward.success, reward.message
+    assert dict(zip(reward.metric_names, reward.metric_values))["frame_time"] == FRAME_TIME

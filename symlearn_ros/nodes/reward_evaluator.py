@@ -175,7 +175,10 @@ class RewardEvaluator(Node):
 
     # ------------------------------------------------------------ camera
     def _on_info(self, msg: CameraInfo) -> None:
-        self.K = np.array(msg.k, dtype=float).reshape(3, 3)
+        K = np.array(msg.k, dtype=float).reshape(3, 3)
+        with self.lock:
+            self.K = K
+            self.frame_arrived.notify_all()
 
     def _on_image(self, msg: Image, kind: str) -> None:
         """A colour ("rgb") or depth ("depth") image: a colour one is also a thumbnail; see :class:`StampedFrames`."""
@@ -196,9 +199,14 @@ class RewardEvaluator(Node):
             self.get_logger().warning(f"the frame at t = {stamp / NS:.3f} s lost one of its images: not scored")
 
     def _frame_after(self, t: int) -> tuple[int, np.ndarray, np.ndarray]:
-        """The first colour + depth frame stamped at or after sim time ``t`` [ns], waiting up to ``image_timeout``."""
+        """The first colour + depth frame stamped at or after sim time ``t`` [ns], waiting up to ``image_timeout``
+        for it and for the camera info (its three topics arrive in any order: a frame may come before the first
+        camera info)."""
         with self.frame_arrived:
-            frame = self.frame_arrived.wait_for(lambda: self.frames.first_after(t), self.p["image_timeout"])
+            found = self.frame_arrived.wait_for(
+                lambda: self.K is not None and self.frames.first_after(t), self.p["image_timeout"]
+            )
+            frame = found or None
             dropped = frame is not None and frame is self.frames.frames[0] and frame[0] > t + NS // 2
             gap = None if frame is None or dropped else self.frames.missing_before(frame[0])
         if gap is not None:
@@ -213,6 +221,8 @@ class RewardEvaluator(Node):
                     f"{frame[0] / NS:.2f} s (a run with this seed may not repeat)"
                 )
             return frame
+        if self.K is None:
+            raise TimeoutError(f"no /camera/depth/camera_info received within {self.p['image_timeout']} s")
         raise TimeoutError(
             f"no camera frame stamped after t = {t / NS:.2f} s within {self.p['image_timeout']} s (is the towel "
             "scene loaded?)"
@@ -271,8 +281,6 @@ class RewardEvaluator(Node):
         start = time_to_ns(left.start_time)
         end = start + round((n - 1) * left.dt * NS)
         stamp, rgb, depth = self._frame_after(end + round(self.p["settle_time"] * NS))
-        if self.K is None:
-            raise ValueError("no /camera/depth/camera_info received")
         total, terms = towel_reward(rgb, depth, self.K, acc)
         mask = segment_towel(rgb)
         fit = fit_rectangle(mask, depth, self.K)
