@@ -19,13 +19,14 @@ import numpy as np
 import pytest
 from nodesys import node_system
 from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.task import Future
 from reliability_helpers import wait_for, write_teacher_demos
 from std_srvs.srv import Trigger
 
 from symlearn_msgs.msg import LearningProgress
-from symlearn_msgs.srv import GetDemo, LearningStatus, StartLearning
+from symlearn_msgs.srv import GetDemo, LearningStatus, ListDemos, StartLearning
 from symlearn_ros.demos import DEMO_ARRAYS, DemoStore, collect_task_demos, read_demo
-from symlearn_ros.nodes.demo_source import fill_demo_response, response_arrays
+from symlearn_ros.nodes.demo_source import call_read_service, fill_demo_response, response_arrays
 from symlearn_ros.run import RunConfig, start_run
 from symlearn_ros.tasks import task_spec
 
@@ -163,3 +164,31 @@ def test_without_a_recorder_a_recorder_learner_refuses_naming_the_service_a_file
             assert response.accepted, response.message
             assert client.call(Trigger, "/learner/stop", Trigger.Request()).success
             assert len(list((data / "runs" / response.run_id / "demos").glob("*.npz"))) == 4
+
+
+class StaleThenLiveClient:
+    """A service client whose first ``lost`` requests reach no one (the killed server's endpoints), then answered."""
+
+    def __init__(self, lost: int, answer: object) -> None:
+        self.lost, self.answer, self.sent = lost, answer, 0
+
+    def wait_for_service(self, timeout_sec: float) -> bool:
+        return True  # a dead server's endpoints still count until its lease ends
+
+    def call_async(self, _request: object) -> Future:
+        self.sent += 1
+        future = Future()
+        if self.sent > self.lost:
+            future.set_result(self.answer)
+        return future
+
+
+def test_a_request_that_reached_only_a_killed_recorder_is_sent_again_until_the_time_out():
+    """Seen in a clean-clone CI run: the recorder was killed and restarted, and the learner's list request went
+    to the dead one's endpoints only; it was never delivered to the new one, and learning was refused."""
+    answer = ListDemos.Response(names=["a"])
+    client = StaleThenLiveClient(lost=2, answer=answer)
+    assert call_read_service(client, ListDemos.Request(), "/demo_recorder/list", 4.0) is answer and client.sent == 3
+    never = StaleThenLiveClient(lost=10**6, answer=answer)
+    with pytest.raises(ValueError, match=r"/demo_recorder/list.*sent 2 times in 2 s.*is /demo_recorder running"):
+        call_read_service(never, ListDemos.Request(), "/demo_recorder/list", 2.0)

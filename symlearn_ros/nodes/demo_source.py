@@ -18,6 +18,7 @@ numeric array is a Float64MultiArray whose layout dims carry its shape.
 from __future__ import annotations
 
 import array
+import time
 from pathlib import Path
 from typing import Any
 
@@ -41,6 +42,8 @@ from symlearn_ros.nodes.common import wait_future
 
 #: The recorder's node, whose services the learner calls.
 RECORDER = "/demo_recorder"
+#: Wall seconds before an unanswered request to the recorder is first sent again (see call_read_service).
+FIRST_RESEND = 1.0
 #: Labels of each array's layout dims (an array of another rank gets dim<i> for the others).
 DIM_LABELS = {
     "t": ("samples",),
@@ -156,25 +159,40 @@ class RecorderDemos:
             If the recorder does not answer within the time-out (naming the service), or fewer than 2
             demonstrations are usable.
         """
-        listed = self._call(self.list_client, ListDemos.Request(task=task), self.list_service)
+        listed = call_read_service(self.list_client, ListDemos.Request(task=task), self.list_service, self.timeout)
         demos: list[tuple[str, dict[str, np.ndarray] | str]] = []
         for name in listed.names:
-            got = self._call(self.get_client, GetDemo.Request(name=name), self.get_service)
+            got = call_read_service(self.get_client, GetDemo.Request(name=name), self.get_service, self.timeout)
             try:
                 demos.append((name, response_arrays(got, name) if got.success else got.message))
             except ValueError as exc:
                 demos.append((name, str(exc)))
         return collect_task_demos(task, demos, n_steps)
 
-    def _call(self, client: Client, request: Any, service: str) -> Any:
-        """The response of ``service`` to ``request``; ValueError naming the service if none comes in time."""
-        hint = f"is {service.rsplit('/', 1)[0]} running on this ROS domain? (or set the learner's demo_source to files)"
-        if not client.wait_for_service(timeout_sec=self.timeout):
-            raise ValueError(f"{service} is not available after {self.timeout:g} s: {hint}")
+
+def call_read_service(client: Client, request: Any, service: str, timeout: float) -> Any:
+    """The response of ``service`` to the read-only ``request``; ValueError naming the service if none comes
+    within ``timeout`` wall seconds.
+
+    A request sent while the only server matched is a killed recorder's (DDS notices a killed process
+    only after its lease, ~20 s; a restarted recorder may not be matched yet) reaches no one and is never
+    delivered to the new one. A read may be repeated, so an unanswered request is sent again after
+    :data:`FIRST_RESEND` s, then after twice as long each time, until the time-out.
+    """
+    hint = f"is {service.rsplit('/', 1)[0]} running on this ROS domain? (or set the learner's demo_source to files)"
+    deadline = time.monotonic() + timeout
+    if not client.wait_for_service(timeout_sec=timeout):
+        raise ValueError(f"{service} is not available after {timeout:g} s: {hint}")
+    wait, sent = FIRST_RESEND, 0
+    while True:
+        remaining = max(deadline - time.monotonic(), 0.0)
+        sent += 1
         try:
-            return wait_future(client.call_async(request), self.timeout, service, ValueError)
+            return wait_future(client.call_async(request), min(wait, remaining), service, ValueError)
         except ValueError as exc:
-            raise ValueError(f"{exc}: {hint}") from exc
+            if wait >= remaining:
+                raise ValueError(f"{exc} (sent {sent} times in {timeout:g} s): {hint}") from exc
+        wait *= 2.0
 
 
 def demo_source(kind: str, node: Node, data_dir: Path, timeout: float, group: CallbackGroup) -> DemoSource:
