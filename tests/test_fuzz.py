@@ -733,9 +733,10 @@ def test_arm_executor_runs_one_goal_at_a_time_and_refuses_the_others_as_busy(nod
 def test_reward_evaluator_pairs_colour_and_depth_in_either_order_and_keeps_frames_in_stamp_order(nodes):
     """Colour and depth come on two topics: a depth image taken before its colour image still makes a frame
     (it was dropped, and the scoring frame was then the next one, with other depth noise: issue 14)."""
-    from sensor_msgs.msg import Image
+    from sensor_msgs.msg import CameraInfo, Image
 
     ev = nodes.evaluator
+    ev._on_info(CameraInfo(k=np.eye(3).reshape(-1).tolist()))  # the camera info came (a frame waits for it)
 
     def image(t_ns: int, depth: bool) -> Image:
         msg = Image(height=2, width=2, encoding="32FC1" if depth else "rgb8", step=8 if depth else 6)
