@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -34,6 +35,10 @@ import numpy as np
 from symlearn_ros.client import record_demos, run_learning, system_params
 from symlearn_ros.launcher import NodeSystem, ros_environment
 from symlearn_ros.ros_domain import pick_domain_id
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+from reliability_helpers import READY as NODE_READY
 
 
 def cpu_seconds(pid: int) -> float:
@@ -68,16 +73,8 @@ def lockstep_speed(
     return (t1 - t0) / (w1 - w0)
 
 
-#: A line each node logs once it is ready (and the sim bridge's idle switch).
-READY = {
-    "sim_bridge": "idle: pacing the lockstep",
-    "robot_state_publisher": "/tf_static:",
-    "left_arm_executor": "arm executor ready",
-    "right_arm_executor": "arm executor ready",
-    "demo_recorder": "recording demonstrations into",
-    "reward_evaluator": "reward evaluator ready",
-    "learner": "learner ready",
-}
+#: A line each node logs once it is ready; the sim bridge's is its idle switch (the measurement starts there).
+READY = {**NODE_READY, "sim_bridge": "idle: pacing the lockstep"}
 #: Issue 12's target: an idle session's nodes together [% of one core].
 IDLE_TARGET = 5.0
 
