@@ -50,7 +50,7 @@ demo: setup
 	$(BIN)/symlearn main
 
 test: setup $(STAMPS)/studies
-	$(BIN)/python -m pytest -q tests
+	$(BIN)/python -m pytest -q --durations=20 tests
 
 # Optional: the benchmarks that finish in minutes (bench_table2.py and bench_soak.py take longer; run them by hand).
 bench: setup
