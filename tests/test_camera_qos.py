@@ -13,6 +13,7 @@ import threading
 
 import numpy as np
 import pytest
+import rclpy
 from nodesys import node_system
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from reliability_helpers import wait_for
@@ -170,3 +171,58 @@ def test_a_frame_that_comes_before_the_first_camera_info_is_scored_once_the_info
             thread.join()
     assert reward.success, reward.message
     assert dict(zip(reward.metric_names, reward.metric_values))["frame_time"] == FRAME_TIME
+
+
+def test_the_subscription_is_replaced_while_the_executor_spins_without_ending_the_node():
+    """Publishers that switch between reliable and best effort make the subscription be made again, from a
+    timer on an executor thread, while the executor's own thread builds its wait sets. With rclpy's default
+    QoS event handler on the subscription, a handler destroyed in between raised InvalidHandle out of
+    ``spin_once`` (ros2/rclpy#1206; it ended the evaluator in a clean-clone CI run). In-process, a private
+    context, three topics switched 40 times each: this test failed in 2 of 3 runs before the fix."""
+    from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+    from rclpy.context import Context
+    from rclpy.executors import MultiThreadedExecutor
+    from std_msgs.msg import String
+
+    from symlearn_ros.nodes.common import MatchedSubscription
+
+    context = Context()
+    rclpy.init(context=context)
+    errors: list[BaseException] = []
+    done = threading.Event()
+    try:
+        node, peer = (rclpy.create_node(name, context=context) for name in ("matched", "camera"))
+        group = MutuallyExclusiveCallbackGroup()
+        topics = [f"/qos_switch_{k}" for k in range(3)]
+        matched = [MatchedSubscription(node, String, t, lambda _m: None, RELIABLE, group, period=0.002) for t in topics]
+        executor = MultiThreadedExecutor(num_threads=4, context=context)
+        executor.add_node(node)
+
+        def spin() -> None:
+            while not done.is_set():
+                try:
+                    executor.spin_once(timeout_sec=0.05)
+                except Exception as exc:  # what ends a node's spin loop
+                    errors.append(exc)
+
+        thread = threading.Thread(target=spin)
+        thread.start()
+        switches = 0
+        try:
+            for switches in range(40):
+                reliability = ReliabilityPolicy.BEST_EFFORT if switches % 2 == 0 else ReliabilityPolicy.RELIABLE
+                pubs = [peer.create_publisher(String, t, QoSProfile(depth=2, reliability=reliability)) for t in topics]
+                wait_for(
+                    lambda r=reliability: all(m.reliability == r for m in matched),
+                    10,
+                    f"a switch to {reliability.name}",
+                )
+                for pub in pubs:
+                    peer.destroy_publisher(pub)
+        finally:
+            done.set()
+            thread.join()
+            executor.shutdown()
+    finally:
+        rclpy.try_shutdown(context=context)
+    assert switches == 39 and not errors, errors[:3]

@@ -27,6 +27,7 @@ from geometry_msgs.msg import Point
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -144,7 +145,12 @@ class MatchedSubscription:
 
     def _subscribe(self) -> Subscription:
         qos = QoSProfile(history=self._qos.history, depth=self._qos.depth, reliability=self.reliability)
-        return self._node.create_subscription(*self._args, qos, callback_group=self._group)
+        # No QoS event handlers (rclpy adds one that logs an incompatible publisher): the executor's thread
+        # enters a handler twice while it builds a wait set, and one destroyed in between by this timer's
+        # thread raises InvalidHandle out of spin_once and ends the node (ros2/rclpy#1206, #1284; seen in CI).
+        # The subscription itself is safe to destroy there: the executor skips a destroyed one.
+        events = SubscriptionEventCallbacks(use_default_callbacks=False)
+        return self._node.create_subscription(*self._args, qos, callback_group=self._group, event_callbacks=events)
 
     def _match(self) -> None:
         offered = {
