@@ -20,7 +20,7 @@ from rclpy.executors import MultiThreadedExecutor
 from rclpy.parameter import Parameter
 
 from symlearn_ros.nodes.action_client import ThreadSafeActionClient
-from symlearn_ros.nodes.common import wait_future
+from symlearn_ros.nodes.common import destroyable_subscription_events, wait_future
 from symlearn_ros.nodes.rt_loop import ClockFollower
 
 
@@ -157,8 +157,11 @@ class RosClient:
             raise RosError(f"{node_name} refused parameters: {'; '.join(failed)}")
 
     def subscribe(self, msg_type, topic: str, callback: Callable[[Any], None], qos: Any = 10) -> Any:
-        """Subscribe with a callback run on the client's executor."""
-        return self.node.create_subscription(msg_type, topic, callback, qos, callback_group=self.group)
+        """Subscribe with a callback run on the client's executor (no QoS event handler: callers destroy it while
+        the executor spins, see :func:`~symlearn_ros.nodes.common.destroyable_subscription_events`)."""
+        return self.node.create_subscription(
+            msg_type, topic, callback, qos, callback_group=self.group, event_callbacks=destroyable_subscription_events()
+        )
 
     def close(self) -> None:
         """Destroy the node and shut its context down."""

@@ -114,6 +114,17 @@ def declare_parameters(node: Node, params: Sequence[Param]) -> dict[str, Any]:
     return values
 
 
+def destroyable_subscription_events() -> SubscriptionEventCallbacks:
+    """Event callbacks of a subscription that one thread may destroy while another spins its executor: none.
+
+    rclpy gives every subscription a QoS event handler (it logs an incompatible publisher), which the
+    executor's thread enters twice while it builds a wait set; a destroy from another thread in between makes
+    the second enter raise InvalidHandle out of ``spin_once`` (ros2/rclpy#1206, #1284; it ended the reward
+    evaluator in a CI run). Without it only the subscription is waited on, and the executor skips a destroyed one.
+    """
+    return SubscriptionEventCallbacks(use_default_callbacks=False)
+
+
 class MatchedSubscription:
     """A subscription whose reliability matches its topic's publishers: reliable while all are, else best effort.
 
@@ -145,12 +156,9 @@ class MatchedSubscription:
 
     def _subscribe(self) -> Subscription:
         qos = QoSProfile(history=self._qos.history, depth=self._qos.depth, reliability=self.reliability)
-        # No QoS event handlers (rclpy adds one that logs an incompatible publisher): the executor's thread
-        # enters a handler twice while it builds a wait set, and one destroyed in between by this timer's
-        # thread raises InvalidHandle out of spin_once and ends the node (ros2/rclpy#1206, #1284; seen in CI).
-        # The subscription itself is safe to destroy there: the executor skips a destroyed one.
-        events = SubscriptionEventCallbacks(use_default_callbacks=False)
-        return self._node.create_subscription(*self._args, qos, callback_group=self._group, event_callbacks=events)
+        return self._node.create_subscription(
+            *self._args, qos, callback_group=self._group, event_callbacks=destroyable_subscription_events()
+        )
 
     def _match(self) -> None:
         offered = {
