@@ -31,9 +31,11 @@ from symlearn_ros.report import plot_reward_curves
 from symlearn_ros.run import mean_ci95
 
 #: Protocols: (demonstrations, updates, rollouts per update, rollouts reused). FULL is Table II's (5 updates of 12
-#: rollouts) cut to what two runs through the node system do in under 10 minutes on 2 cores; the full Table II
-#: protocol, with several seeds, is ``symlearn experiment table2`` (ROS-free, the same task and scoring).
-FULL = (5, 3, 10, 10)
+#: rollouts reusing 12, the paper's towel protocol) with one seed, so the report's table is comparable with the
+#: paper's row for row; until 2026-12-24 it was cut to 3 updates of 10 to fit 10 minutes on 2 cores, which left
+#: too few updates to tell learning from START's spread. The same protocol over several seeds is
+#: ``symlearn experiment table2`` (ROS-free, the same task and scoring).
+FULL = (5, towel_fold.UPDATES, towel_fold.ROLLOUTS, towel_fold.REUSE)
 QUICK = (3, 2, 4, 4)
 STRATEGIES = ("RSL", "DL")
 #: Longest wait [s] for a node's service at start between two checks that no node exited.
