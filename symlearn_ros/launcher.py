@@ -69,23 +69,42 @@ LAUNCHER_PID_ENV = "SYMLEARN_LAUNCHER_PID"
 
 #: Fast DDS profile of the ``"udp"`` transport: user data over UDP on the loopback interface.
 FASTDDS_PROFILE = Path(__file__).resolve().parent / "data" / "fastdds_udp_loopback.xml"
+#: Fast DDS profile of the ``"udp"`` transport for a system across hosts: UDP on every interface, no shared memory.
+FASTDDS_SUBNET_PROFILE = Path(__file__).resolve().parent / "data" / "fastdds_udp.xml"
 #: DDS transports of a node system: ``"udp"`` (:data:`FASTDDS_PROFILE`, the default) or ``"shm"``
 #: (what rmw_fastrtps picks for localhost discovery without a profile: shared memory, discovery over UDP).
 TRANSPORTS = ("udp", "shm")
+#: Discovery ranges (``ROS_AUTOMATIC_DISCOVERY_RANGE``): this machine only (the default), or its subnet, for
+#: robots and learner on several hosts (README, "Robots on other hosts").
+DISCOVERY = ("localhost", "subnet")
 
 
-def ros_environment(domain_id: int, transport: str = "udp") -> dict[str, str]:
-    """Environment for a node process: private domain, localhost discovery, the DDS ``transport``.
+def ros_environment(
+    domain_id: int, transport: str = "udp", discovery: str = "localhost", peers: Sequence[str] = ()
+) -> dict[str, str]:
+    """Environment for a node process: its domain, discovery range and DDS ``transport``.
 
-    The caller's own Fast DDS profile is replaced too: the node system's guarantees depend on it.
+    ``discovery="subnet"`` lets the nodes find participants on other hosts (multicast, and unicast to each of
+    ``peers``, host names or addresses, through ``ROS_STATIC_PEERS``); the ``"udp"`` transport then uses
+    :data:`FASTDDS_SUBNET_PROFILE`. The caller's own Fast DDS profile is replaced too: the node system's
+    guarantees depend on it.
     """
     if transport not in TRANSPORTS:
         raise ValueError(f"unknown transport {transport!r}; known: {TRANSPORTS}")
+    if discovery not in DISCOVERY:
+        raise ValueError(f"unknown discovery range {discovery!r}; known: {DISCOVERY}")
+    if peers and discovery != "subnet":
+        raise ValueError("peers on other hosts need discovery='subnet'")
     env = dict(os.environ)
     env["ROS_DOMAIN_ID"] = str(domain_id)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = discovery.upper()
+    env.pop("ROS_STATIC_PEERS", None)
+    if peers:
+        env["ROS_STATIC_PEERS"] = ";".join(peers)
     if transport == "udp":
-        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(FASTDDS_PROFILE)
+        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(
+            FASTDDS_PROFILE if discovery == "localhost" else FASTDDS_SUBNET_PROFILE
+        )
     else:
         env.pop("FASTRTPS_DEFAULT_PROFILES_FILE", None)
     env.setdefault("PYTHONUNBUFFERED", "1")
