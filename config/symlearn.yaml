@@ -88,3 +88,5 @@ learner:
     result_grace: 5.0             # [s, sim]
     retry_pause: 2.0              # [s, wall]
     robot_dir: ""
+    robots: [""]                  # robot namespaces (symlearn up --robots N: robot0 ... robotN-1); "": the only robot
+    reset_every_rollout: false    # reset the sim before every rollout, path tasks too (set for more than one robot)

@@ -7,7 +7,8 @@ the start-learning service, and writes a report folder: ``report.md`` with
 the table next to the paper's Table II, reward curves with 95 % CIs, the
 towel strip (start, after update 1, final) per strategy, the fold check of
 each final mean policy, and each run's own report. It prints where the
-report is. ``--quick`` runs a short protocol (for a smoke test).
+report is. ``--quick`` runs a short protocol (for a smoke test); ``--robots N`` runs
+the rollouts on N simulated robots (the teacher demonstrates on robot0).
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from symlearn_ros.client import record_demos, run_learning, system_params
 from symlearn_ros.launcher import NodeSystem, ros_environment
 from symlearn_ros.markdown import markdown_table
 from symlearn_ros.report import plot_reward_curves
+from symlearn_ros.robot_names import robot_name, robot_namespaces
 from symlearn_ros.run import mean_ci95
 
 #: Protocols: (demonstrations, updates, rollouts per update, rollouts reused). FULL is Table II's (5 updates of 12
@@ -57,22 +59,21 @@ class Progress:
         print(f"[{time.monotonic() - self.t0:6.1f} s] {text}", flush=True)
 
 
-def _wait_for_services(client, system: NodeSystem, timeout: float = 120.0) -> None:
+def _wait_for_services(client, system: NodeSystem, timeout: float = 120.0, robots: tuple[str, ...] = ("",)) -> None:
     """Wait until every node's service the main job calls is available, and fail early if a node exits first.
 
     Each service is waited for with its client's ``wait_for_service``, at most :data:`START_CHECK_PERIOD` at a
-    time: between two waits the nodes are checked for one that exited (its log tail is the error).
+    time: between two waits the nodes are checked for one that exited (its log tail is the error). Each robot's
+    (``robots``: their namespaces) are waited for.
     """
     from std_srvs.srv import Trigger
 
     from symlearn_msgs.srv import EvaluateRollout, ResetSim, StartLearning
 
-    services = {
-        "/learner/start_learning": StartLearning,
-        "/demo_recorder/start": Trigger,
-        "/sim_bridge/reset": ResetSim,
-        "/reward_evaluator/evaluate": EvaluateRollout,
-    }
+    services = {"/learner/start_learning": StartLearning, "/demo_recorder/start": Trigger}
+    for robot in robots:
+        services[robot_name(robot, "/sim_bridge/reset")] = ResetSim
+        services[robot_name(robot, "/reward_evaluator/evaluate")] = EvaluateRollout
     deadline = time.monotonic() + timeout
     for name, srv_type in services.items():
         probe = client.node.create_client(srv_type, name)
@@ -345,7 +346,8 @@ def run(args: argparse.Namespace) -> int:
         physics_substeps=towel_fold.PHYSICS_SUBSTEPS,
         command_timeout=COMMAND_TIMEOUT,
     )
-    system = NodeSystem(None, out / "logs", params)
+    robots = tuple(robot_namespaces(getattr(args, "robots", 1)))
+    system = NodeSystem(None, out / "logs", params, robots=len(robots))
     domain = system.reserve()
     os.environ.update(ros_environment(domain))  # this process's client joins the nodes' domain and transport
     log(f"starting {len(system.nodes)} nodes on ROS_DOMAIN_ID={domain} (localhost only); logs in {out / 'logs'}")
@@ -356,9 +358,9 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         with RosClient("symlearn_main") as client:
-            _wait_for_services(client, system)
+            _wait_for_services(client, system, robots=robots)
             log(f"nodes up; the teacher folds the towel {n_demos} times while the recorder records")
-            record_demos(client, "towel_fold", n_demos, seed=args.seed, log=log)
+            record_demos(client, "towel_fold", n_demos, seed=args.seed, log=log, robot=robots[0])
             for strategy in STRATEGIES:
                 log(f"learning with {strategy}: {updates} updates x {rollouts} rollouts, reusing {reuse}")
                 request = StartLearning.Request(
@@ -370,7 +372,7 @@ def run(args: argparse.Namespace) -> int:
                     n_reuse=reuse,
                     seed=args.seed,
                 )
-                final, response = run_learning(client, request, timeout=3600.0, log=log)
+                final, response = run_learning(client, request, timeout=3600.0, log=log, robots=robots)
                 status = client.call(LearningStatus, "/learner/status", LearningStatus.Request(run_id=response.run_id))
                 runs[strategy] = Path(status.run_dir)
                 if final.state != final.STATE_COMPLETED:

@@ -2,8 +2,8 @@
 
 Subcommands::
 
-    symlearn main                      README's main job (the towel scenario end to end)
-    symlearn up [--domain-id N] [--log-dir DIR] [--realtime] [--no-respawn]
+    symlearn main [--quick] [--robots N]  README's main job (the towel scenario end to end)
+    symlearn up [--domain-id N] [--log-dir DIR] [--realtime] [--robots N] [--no-respawn]
     symlearn demo record --task TASK --count K [--seed S]
     symlearn demo list [--task TASK]
     symlearn demo delete NAME
@@ -57,6 +57,14 @@ def command_module(name: str) -> ModuleType:
     return found[name].load()
 
 
+def _robot_count(text: str) -> int:
+    """``--robots``: a number of robots, at least 1."""
+    count = int(text)
+    if count < 1:
+        raise argparse.ArgumentTypeError(f"at least 1 robot, got {count}")
+    return count
+
+
 def _add_session_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--domain-id", type=int, default=None, help="ROS_DOMAIN_ID of the running system (default: env or session file)"
@@ -78,6 +86,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, help="report folder (default: symlearn_data/main-<timestamp>)")
     p.add_argument("--quick", action="store_true", help="fewer rollouts, for a smoke run")
     p.add_argument("--seed", type=int, default=0, help="seed of the demonstrations, the learning and the simulation")
+    p.add_argument("--robots", type=_robot_count, default=1, help="simulated robots the rollouts run on (default 1)")
     p.set_defaults(command_name="main")
 
     p = sub.add_parser("up", help="start every node; Ctrl-C stops all")
@@ -95,6 +104,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--realtime", action="store_true", help="run the simulation in real time instead of lockstep on sim time"
     )
     p.add_argument("--seed", type=int, default=0, help="simulation seed")
+    p.add_argument(
+        "--robots",
+        type=_robot_count,
+        default=1,
+        help="simulated robots, each its own sim bridge, executors and reward evaluator under /robot0, /robot1, ... "
+        "(default 1: no namespace)",
+    )
     p.add_argument(
         "--no-respawn", action="store_true", help="do not restart a node that exits: stop every node instead"
     )

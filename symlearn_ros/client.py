@@ -12,10 +12,12 @@ import os
 import signal
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from threading import Event
 
 from symlearn_ros.launcher import NodeSystem, StopRequested, read_session, ros_environment, stop_on_signals
+from symlearn_ros.robot_names import robot_name
 from symlearn_ros.ros_domain import DomainInUse
 from symlearn_ros.supervisor import NO_RESPAWN, RespawnPolicy, Supervisor
 
@@ -44,6 +46,12 @@ def _use_domain(args: argparse.Namespace) -> int:
     return domain
 
 
+def session_robots(args: argparse.Namespace) -> list[str]:
+    """The robots' namespaces of the session ``symlearn up`` wrote in the data directory (``[""]``: one robot, or
+    no session file)."""
+    return list((read_session(data_dir_of(args)) or {}).get("robots") or [""])
+
+
 def _client():
     from symlearn_ros.ros_client import RosClient
 
@@ -66,7 +74,7 @@ def cmd_up(args: argparse.Namespace) -> int:
     log_dir = Path(args.log_dir) if args.log_dir else data / "logs" / time.strftime("%Y%m%d-%H%M%S")
     params = system_params(data, args.realtime, args.seed)
     params["learner"] = {"resume_interrupted": not args.no_respawn}  # a restarted learner goes on with its run
-    system = NodeSystem(args.domain_id, log_dir, params)
+    system = NodeSystem(args.domain_id, log_dir, params, robots=args.robots)
     try:
         domain = system.reserve()
     except DomainInUse as exc:
@@ -83,7 +91,10 @@ def cmd_up(args: argparse.Namespace) -> int:
     try:
         removed = system.start()
         session = system.write_session(data)
-        print(f"symlearn: {len(system.nodes)} nodes up on ROS_DOMAIN_ID={domain} (localhost only); logs in {log_dir}")
+        print(
+            f"symlearn: {len(system.nodes)} nodes of {args.robots} robot(s) up on ROS_DOMAIN_ID={domain} (localhost "
+            f"only); logs in {log_dir}"
+        )
         print(f"  session file {session}; in another shell: export ROS_DOMAIN_ID={domain}")
         if removed:
             print(f"  removed {removed} stale Fast DDS shared-memory files of processes that no longer exist")
@@ -110,8 +121,11 @@ def cmd_up(args: argparse.Namespace) -> int:
         print("symlearn: stopped " + ", ".join(f"{k} ({v})" for k, v in codes.items()), flush=True)
 
 
-def record_demos(client, task: str, count: int, seed: int, timeout: float = 120.0, log=print) -> list[str]:
-    """Reset, record and demonstrate ``count`` times; returns the saved demo messages.
+def record_demos(
+    client, task: str, count: int, seed: int, timeout: float = 120.0, log=print, robot: str = ""
+) -> list[str]:
+    """Reset, record and demonstrate ``count`` times on the robot in namespace ``robot`` (the one the recorder
+    records: robot0 of several); returns the saved demo messages.
 
     Raises
     ------
@@ -129,7 +143,7 @@ def record_demos(client, task: str, count: int, seed: int, timeout: float = 120.
     for i in range(count):
         reset = client.call(
             ResetSim,
-            "/sim_bridge/reset",
+            robot_name(robot, "/sim_bridge/reset"),
             ResetSim.Request(task=task, seed=seed, demo_index=i, demo_count=count),
             timeout,
         )
@@ -141,7 +155,7 @@ def record_demos(client, task: str, count: int, seed: int, timeout: float = 120.
             raise RosError(start.message)
         status, result = client.send_goal(
             Demonstrate,
-            "/sim_bridge/demonstrate",
+            robot_name(robot, "/sim_bridge/demonstrate"),
             Demonstrate.Goal(task=task, seed=seed, index=i, count=count),
             timeout,
         )
@@ -165,7 +179,7 @@ def cmd_demo_record(args: argparse.Namespace) -> int:
     with _client() as client:
         print(f"recording {args.count} demonstration(s) of {args.task} with the scripted teacher")
         try:
-            record_demos(client, args.task, args.count, args.seed, args.timeout)
+            record_demos(client, args.task, args.count, args.seed, args.timeout, robot=session_robots(args)[0])
         except RosError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 1
@@ -258,11 +272,11 @@ def _resume_after_restart(client, run_id: str, log):
     raise RosError(f"the learner was restarted and does not resume run {run_id}: {response.message}")
 
 
-def run_learning(client, request, timeout: float, log=print, rollouts: bool = True):
+def run_learning(client, request, timeout: float, log=print, rollouts: bool = True, robots: Sequence[str] = ("",)):
     """Start a run, print its progress until it ends; returns the final LearningProgress.
 
     One line per update (``/learner/progress``) and, with ``rollouts``, one per
-    scored rollout (``/reward_evaluator/rewards``). A learner restarted
+    scored rollout (``/reward_evaluator/rewards`` of each robot of ``robots``, their namespaces). A learner restarted
     meanwhile (by the supervisor of ``symlearn up``; its ``/learner/progress``
     publisher is a new one) is asked to resume the run, which goes on at its
     last checkpoint.
@@ -301,7 +315,10 @@ def run_learning(client, request, timeout: float, log=print, rollouts: bool = Tr
 
     subs = [client.subscribe(LearningProgress, "/learner/progress", on_progress, LATCHED_QOS)]
     if rollouts:
-        subs.append(client.subscribe(RolloutReward, "/reward_evaluator/rewards", on_reward, 10))
+        subs += [
+            client.subscribe(RolloutReward, robot_name(robot, "/reward_evaluator/rewards"), on_reward, 10)
+            for robot in robots
+        ]
     try:
         response = client.call(StartLearning, "/learner/start_learning", request, 60.0)
         if not response.accepted:
@@ -353,7 +370,9 @@ def cmd_learn(args: argparse.Namespace) -> int:
     )
     with _client() as client:
         try:
-            final, response = run_learning(client, request, timeout=max(args.timeout, 24 * 3600.0))
+            final, response = run_learning(
+                client, request, timeout=max(args.timeout, 24 * 3600.0), robots=session_robots(args)
+            )
         except RosError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 1

@@ -32,17 +32,26 @@ from typing import Any, NamedTuple
 import yaml
 
 from symlearn_ros.dds_shm import clean_stale_shm
+from symlearn_ros.robot_names import remap_rules, robot_namespaces
 from symlearn_ros.ros_domain import DomainReservation
 from symlearn_ros.share import find_share_file
 
 
 class NodeSpec(NamedTuple):
-    """One node of the system: its process label (log file, supervisor), module, ROS namespace and name."""
+    """One node of the system: its process label (log file, supervisor), module, ROS namespace and name; the
+    namespace of the robot it belongs to ("" for a shared node or the only robot) and its remapping rules."""
 
     label: str
     module: str
     namespace: str
     name: str
+    robot: str = ""
+    remaps: tuple[str, ...] = ()
+
+    @property
+    def kind(self) -> str:
+        """The label of the node in :data:`NODES` (``robot1_sim_bridge``: ``sim_bridge``)."""
+        return self.label.removeprefix(f"{self.robot}_") if self.robot else self.label
 
     @property
     def fqn(self) -> str:
@@ -60,6 +69,35 @@ NODES: list[NodeSpec] = [
     NodeSpec("reward_evaluator", "symlearn_ros.nodes.reward_evaluator", "", "reward_evaluator"),
     NodeSpec("learner", "symlearn_ros.nodes.learner", "", "learner"),
 ]
+
+#: The labels of :data:`NODES` that every robot has one of; the others (learner, recorder) are shared.
+ROBOT_NODES = ("sim_bridge", "robot_state_publisher", "left_arm_executor", "right_arm_executor", "reward_evaluator")
+
+
+def node_specs(robots: int = 1) -> list[NodeSpec]:
+    """The nodes of a system with ``robots`` robots (names: :mod:`symlearn_ros.robot_names`).
+
+    One robot: :data:`NODES` as they are. More: robot K's nodes of :data:`ROBOT_NODES` labelled
+    ``robotK_<label>``, under ``/robotK`` with its remapping rules; the shared nodes keep their names and get
+    robot0's rules: the demo recorder records robot0 (``symlearn demo record`` demonstrates on it), the
+    learner's stamps follow robot0's clock.
+    """
+    namespaces = robot_namespaces(robots)
+    if namespaces == [""]:
+        return list(NODES)
+    specs = []
+    for robot in namespaces:
+        for spec in NODES:
+            if spec.label in ROBOT_NODES:
+                namespace = f"{robot}/{spec.namespace}" if spec.namespace else robot
+                specs.append(
+                    NodeSpec(
+                        f"{robot}_{spec.label}", spec.module, namespace, spec.name, robot, tuple(remap_rules(robot))
+                    )
+                )
+    shared = tuple(remap_rules(namespaces[0]))
+    return specs + [spec._replace(remaps=shared) for spec in NODES if spec.label not in ROBOT_NODES]
+
 
 SESSION_FILE = "session.json"
 #: The session's own parameters (per node, over the params file's), written into the log folder.
@@ -101,20 +139,39 @@ def params_file() -> Path:
     return find_share_file("config/symlearn.yaml", "config/symlearn.yaml")
 
 
-def session_params(specs: Sequence[NodeSpec], params: dict[str, dict[str, Any]]) -> dict[str, Any]:
-    """The params-file content of a session's own values: ``params[label]`` over ``params["*"]``, under node names.
+def session_params(
+    specs: Sequence[NodeSpec], params: dict[str, dict[str, Any]], defaults: dict[str, Any] | None = None
+) -> dict[str, Any]:
+    """The params-file content of a session's own values, under node names: ``params[label]`` over
+    ``params[kind]`` (every robot's node of that kind) over ``params["*"]``.
 
     Under node names, not ``/**``: rcl lets a node's own section of an earlier file win over ``/**`` entries.
+    A robot's node of a namespace the params file ``defaults`` (its loaded content) does not name
+    (``/robot1/sim_bridge``) gets a copy of the section of its kind (``sim_bridge``) first.
     """
     common = params.get("*", {})
-    return {spec.fqn: {"ros__parameters": {**common, **params.get(spec.label, {})}} for spec in specs}
+    sections = defaults or {}
+    out = {}
+    for spec in specs:
+        copied = {}
+        if spec.robot:
+            fqn = next(n.fqn for n in NODES if n.label == spec.kind)
+            copied = (sections.get(fqn) or sections.get(fqn.lstrip("/")) or {}).get("ros__parameters", {})
+        values = {**copied, **common, **params.get(spec.kind, {}), **params.get(spec.label, {})}
+        out[spec.fqn] = {"ros__parameters": values}
+    return out
 
 
-def node_command(module: str, namespace: str = "", params_files: Sequence[Path] = ()) -> list[str]:
-    """The command line of one node process; a later params file wins over an earlier one."""
+def node_command(
+    module: str, namespace: str = "", params_files: Sequence[Path] = (), remaps: Sequence[str] = ()
+) -> list[str]:
+    """The command line of one node process: its namespace, remapping rules (``from:=to``) and params files
+    (a later one wins over an earlier one)."""
     cmd = [sys.executable, "-m", module, "--ros-args"]
     if namespace:
         cmd += ["-r", f"__ns:=/{namespace}"]
+    for rule in remaps:
+        cmd += ["-r", rule]
     for path in params_files:
         cmd += ["--params-file", str(path)]
     return cmd
@@ -168,9 +225,13 @@ class NodeSystem:
         Per-label parameters over those of :func:`params_file`, e.g. ``{"sim_bridge": {"mode": "realtime"}}``;
         the key ``"*"`` applies to every node (e.g. ``data_dir``).
     labels : list of str, optional
-        Subset of :data:`NODES` to run (default: all).
+        Subset of the nodes to run, by label or kind (``sim_bridge``: every robot's; default: all).
     transport : str
         DDS transport of every node, one of :data:`TRANSPORTS`.
+    robots : int
+        Number of simulated robots (:func:`node_specs`); with more than one the learner gets their namespaces
+        (its ``robots``) and resets the arms before every rollout (``reset_every_rollout``), unless ``params``
+        says otherwise.
     """
 
     domain_id: int | None
@@ -178,20 +239,24 @@ class NodeSystem:
     params: dict[str, dict[str, Any]] = field(default_factory=dict)
     labels: list[str] | None = None
     transport: str = "udp"
+    robots: int = 1
     nodes: dict[str, NodeProcess] = field(default_factory=dict)
     _reservation: DomainReservation | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
-        wanted = self.labels or [spec.label for spec in NODES]
-        unknown = set(wanted) - {spec.label for spec in NODES}
-        if unknown:
-            raise ValueError(f"unknown nodes {sorted(unknown)}; known: {[spec.label for spec in NODES]}")
-        self.specs = [spec for spec in NODES if spec.label in wanted]
+        specs = node_specs(self.robots)
+        known = {spec.label for spec in specs} | {spec.kind for spec in specs}
+        wanted = set(self.labels or known)
+        if wanted - known:
+            raise ValueError(f"unknown nodes {sorted(wanted - known)}; known: {sorted(known)}")
+        self.specs = [spec for spec in specs if spec.label in wanted or spec.kind in wanted]
+        if self.robots > 1:
+            learner = {"robots": robot_namespaces(self.robots), "reset_every_rollout": True}
+            self.params = {**self.params, "learner": {**learner, **self.params.get("learner", {})}}
         files = [params_file(), self.session_params_file]
         for spec in self.specs:
-            self.nodes[spec.label] = NodeProcess(
-                spec.label, node_command(spec.module, spec.namespace, files), Path(self.log_dir) / f"{spec.label}.log"
-            )
+            command = node_command(spec.module, spec.namespace, files, spec.remaps)
+            self.nodes[spec.label] = NodeProcess(spec.label, command, Path(self.log_dir) / f"{spec.label}.log")
 
     @property
     def session_params_file(self) -> Path:
@@ -223,7 +288,9 @@ class NodeSystem:
         every node; returns how many files were removed."""
         self.reserve()
         self.session_params_file.parent.mkdir(parents=True, exist_ok=True)
-        self.session_params_file.write_text(yaml.safe_dump(session_params(self.specs, self.params), sort_keys=False))
+        defaults = yaml.safe_load(params_file().read_text()) if self.robots > 1 else None
+        content = session_params(self.specs, self.params, defaults)
+        self.session_params_file.write_text(yaml.safe_dump(content, sort_keys=False))
         removed = clean_stale_shm()
         for node in self.nodes.values():
             node.start(self.env)
@@ -278,6 +345,7 @@ class NodeSystem:
             "domain_id": self.domain_id,
             "log_dir": str(Path(self.log_dir).resolve()),
             "pids": {label: n.pid for label, n in self.nodes.items()},
+            "robots": robot_namespaces(self.robots),
             "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
         }
         path.write_text(json.dumps(info, indent=2) + "\n")

@@ -3,7 +3,7 @@
 :class:`DualArmRollouts` executes and scores a rollout through a
 :class:`RolloutBackend` (the learner node fills it with ROS calls, tests with
 fakes): it waits while the robot's clock is silent (a rollout sent then would
-only fail), resets the scene if the task has one, sends both arms' goals with
+only fail), resets the scene if the task has one (or the arms if asked), sends both arms' goals with
 one common start time, waits for both results and has them scored. After a
 reset both times are counted from the reset's own sim time (the approach
 begins halfway to the start), never from when the learner read the clock,
@@ -93,6 +93,9 @@ class RolloutRequest:
         Reset the scene (the towel) before the rollout.
     release_at_end : bool
         Open the grippers after the last point.
+    reset_arms : bool
+        Reset the sim (the arms to the task's start) before the rollout even without a scene, so that it
+        does not start where the robot's previous rollout ended (with the ordinary approach time).
     """
 
     rollout_id: str
@@ -104,6 +107,7 @@ class RolloutRequest:
     orientation: dict[str, np.ndarray]
     reset_scene: bool = False
     release_at_end: bool = False
+    reset_arms: bool = False
 
     @property
     def duration(self) -> float:
@@ -250,7 +254,7 @@ class DualArmRollouts:
         """
         self._wait_for_robot()
         motion_start = 0.0  # without a reset: the approach begins when the goal arrives
-        if request.reset_scene:
+        if request.reset_scene or request.reset_arms:
             reset_time = self.backend.reset(request.task, request.seed)
             self._wait_sim_time(0.05, self.settings.service_timeout)  # the executors see the reset pose first
             motion_start, start = reset_time + 0.5 * approach, reset_time + approach

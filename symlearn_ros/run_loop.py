@@ -1,8 +1,9 @@
 """A learning run driven to its end on the robot, ROS-free: the learner node's worker.
 
 :class:`RunLoop` takes a :class:`~symlearn_ros.run.LearningRun` from its next
-iteration on. Every iteration's rollouts are executed and scored by
-:class:`~symlearn_ros.rollout_orchestration.DualArmRollouts`; one that could
+iteration on. Every iteration's rollouts are executed and scored on whichever
+robot is free (:class:`~symlearn_ros.rollout_dispatch.RolloutDispatcher`), each
+reward at its rollout's index; one that could
 not be scored gets reward NaN, which the run replaces by the iteration's
 lowest. An iteration none of whose rollouts was scored is not counted: it is
 proposed again (the same rollouts) after ``retry_pause`` seconds, so a run
@@ -27,7 +28,8 @@ import numpy as np
 
 from symlearn_ros.demos import DemoSource, load_demo_copies
 from symlearn_ros.report import write_run_report
-from symlearn_ros.rollout_orchestration import DualArmRollouts, Log, RolloutRequest
+from symlearn_ros.rollout_dispatch import RolloutDispatcher
+from symlearn_ros.rollout_orchestration import Log, RolloutRequest
 from symlearn_ros.run import LearningRun
 
 
@@ -71,13 +73,25 @@ class RunObserver(Protocol):
         """An iteration was completed: the mean policy (and surface) changed."""
 
 
-def rollout_request(run: LearningRun, rollout_id: str, left: np.ndarray, right: np.ndarray) -> RolloutRequest:
-    """The request for one of a run's rollouts: end-effector paths (N, 3) [m] of both arms."""
+def rollout_request(
+    run: LearningRun, rollout_id: str, left: np.ndarray, right: np.ndarray, reset_arms: bool = False
+) -> RolloutRequest:
+    """The request for one of a run's rollouts: end-effector paths (N, 3) [m] of both arms; ``reset_arms``:
+    reset the sim first even if the task has no scene (:class:`RolloutRequest`)."""
     dt, _ = run.rollout_times()
     spec = run.spec
     orientation = {arm: run.orientation(arm) for arm in ("left", "right")}
     return RolloutRequest(
-        rollout_id, spec.name, run.config.seed, left, right, dt, orientation, bool(spec.scene), spec.release_at_end
+        rollout_id,
+        spec.name,
+        run.config.seed,
+        left,
+        right,
+        dt,
+        orientation,
+        bool(spec.scene),
+        spec.release_at_end,
+        reset_arms,
     )
 
 
@@ -86,7 +100,8 @@ class RunLoop:
 
     Parameters
     ----------
-    rollouts : DualArmRollouts
+    rollouts : RolloutDispatcher
+        The robots the rollouts run on.
     observer : RunObserver
     demos : DemoSource
         The demonstrations, for the report's trajectory plot of a run that kept no copy of its own.
@@ -97,19 +112,23 @@ class RunLoop:
     stop : threading.Event
         Set to stop the run after its current rollout.
     log : Log
+    reset_arms : bool
+        Reset the sim before every rollout, also of a task without a scene (:func:`rollout_request`).
     """
 
     def __init__(
         self,
-        rollouts: DualArmRollouts,
+        rollouts: RolloutDispatcher,
         observer: RunObserver,
         demos: DemoSource,
         images: Path,
         retry_pause: float,
         stop: threading.Event,
         log: Log,
+        reset_arms: bool = False,
     ) -> None:
         self.rollouts = rollouts
+        self.reset_arms = reset_arms
         self.observer = observer
         self.demos = demos
         self.images = Path(images)
@@ -143,15 +162,18 @@ class RunLoop:
     def _iteration(self, run: LearningRun) -> None:
         """Execute, score and complete one iteration; on a stop request it is dropped (a resume repeats it)."""
         proposal = run.propose()
-        rewards = np.full(proposal.left.shape[0], np.nan)
-        for k in range(proposal.left.shape[0]):
-            if self.stop.is_set():
-                return
-            request = rollout_request(
-                run, f"{run.run_id}-i{run.next_index:04d}-r{k:03d}", proposal.left[k], proposal.right[k]
+        requests = [
+            rollout_request(
+                run,
+                f"{run.run_id}-i{run.next_index:04d}-r{k:03d}",
+                proposal.left[k],
+                proposal.right[k],
+                self.reset_arms,
             )
-            scored = self.rollouts.score(request)
-            rewards[k] = float("nan") if scored is None else scored.reward
+            for k in range(proposal.left.shape[0])
+        ]
+        scores = self.rollouts.score_all(requests)
+        rewards = np.array([np.nan if scored is None else scored.reward for scored in scores])
         if self.stop.is_set():
             return
         record = run.complete(proposal, rewards)
@@ -173,7 +195,7 @@ class RunLoop:
     def _score_mean_policy(self, run: LearningRun) -> None:
         """Execute the final mean policy once (no exploration) and keep its score in the run state."""
         left, right = run.strategy.mean_trajectories()
-        scored = self.rollouts.score(rollout_request(run, f"{run.run_id}-final-mean", left, right))
+        scored = self.rollouts.score(rollout_request(run, f"{run.run_id}-final-mean", left, right, self.reset_arms))
         if scored is None:
             run.record_final_mean({"success": False})
             return

@@ -16,9 +16,13 @@ from symlearn_ros.launcher import NodeSystem, read_session
 
 @contextmanager
 def node_system(
-    tmp_path: Path, labels: list[str] | None = None, params: dict | None = None, wait_services: tuple[str, ...] = ()
+    tmp_path: Path,
+    labels: list[str] | None = None,
+    params: dict | None = None,
+    wait_services: tuple[str, ...] = (),
+    robots: int = 1,
 ):
-    """Start nodes on a private domain; yield (system, client); stop everything after.
+    """Start nodes (of ``robots`` robots) on a private domain; yield (system, client); stop everything after.
 
     The test process joins the same domain (ROS_DOMAIN_ID is set for it too).
     """
@@ -26,7 +30,7 @@ def node_system(
     merged = system_params(data)
     for label, values in (params or {}).items():
         merged[label] = {**merged.get(label, {}), **values}
-    system = NodeSystem(None, tmp_path / "logs", merged, labels)
+    system = NodeSystem(None, tmp_path / "logs", merged, labels, robots=robots)
     os.environ["ROS_DOMAIN_ID"] = str(system.reserve())
     system.start()
     from symlearn_ros.ros_client import RosClient

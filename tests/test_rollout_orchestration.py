@@ -21,6 +21,7 @@ from reliability_helpers import write_teacher_demos
 
 from symlearn_ros import run_loop
 from symlearn_ros.demos import DemoStore
+from symlearn_ros.rollout_dispatch import RolloutDispatcher
 from symlearn_ros.rollout_orchestration import (
     ArmGoal,
     ArmResult,
@@ -156,6 +157,11 @@ def rollouts(
     robot: FakeRobot, settings: RolloutSettings = SETTINGS, stop: threading.Event | None = None
 ) -> DualArmRollouts:
     return DualArmRollouts(robot, robot.clock, settings, stop or threading.Event(), logging.getLogger("test_rollouts"))
+
+
+def one_robot(scorer: DualArmRollouts, stop: threading.Event | None = None) -> RolloutDispatcher:
+    """The rollouts of a run loop on the one robot ``scorer``."""
+    return RolloutDispatcher([scorer], stop or threading.Event(), logging.getLogger("test_rollouts"))
 
 
 def request(rollout_id: str = "r-i0000-r000", n: int = 11, reset_scene: bool = False) -> RolloutRequest:
@@ -330,7 +336,13 @@ def test_a_run_records_failed_rollouts_with_the_lowest_reward_and_completes(robo
     run.strategy.update = lambda proposal, rewards: (filled.append(np.array(rewards)), update(proposal, rewards))[1]
     observer = Observer()
     RunLoop(
-        rollouts(fake), observer, store, tmp_path / "rollouts", 0.0, threading.Event(), logging.getLogger("test_run")
+        one_robot(rollouts(fake)),
+        observer,
+        store,
+        tmp_path / "rollouts",
+        0.0,
+        threading.Event(),
+        logging.getLogger("test_run"),
     ).run(run)
     state = read_state(run.run_dir)
     assert state["status"] == "completed" and (run.run_dir / "report.md").is_file()
@@ -354,7 +366,13 @@ def test_the_freed_memory_is_released_once_the_report_is_written(robot, tmp_path
     reports = []
     monkeypatch.setattr(run_loop, "release_freed_memory", lambda: reports.append((run.run_dir / "report.md").is_file()))
     RunLoop(
-        rollouts(robot()), Observer(), store, tmp_path / "rollouts", 0.0, threading.Event(), logging.getLogger("test")
+        one_robot(rollouts(robot())),
+        Observer(),
+        store,
+        tmp_path / "rollouts",
+        0.0,
+        threading.Event(),
+        logging.getLogger("test"),
     ).run(run)
     assert reports == [True]
 
@@ -377,7 +395,15 @@ def test_an_iteration_without_a_scored_rollout_is_proposed_again(robot, tmp_path
     refused = {"left": fail(Failure.PATH), "right": OK}
     fake = robot([refused, refused])
     stop = threading.Event()
-    loop = RunLoop(rollouts(fake), Observer(), store, tmp_path / "rollouts", 0.0, stop, logging.getLogger("test_run"))
+    loop = RunLoop(
+        one_robot(rollouts(fake), stop),
+        Observer(),
+        store,
+        tmp_path / "rollouts",
+        0.0,
+        stop,
+        logging.getLogger("test_run"),
+    )
     loop._iteration(run)
     assert run.next_index == 0 and run.history == []
     loop._iteration(run)  # the same rollouts again, scored this time
@@ -393,9 +419,9 @@ def test_a_stop_request_ends_the_run_and_it_resumes_where_it_stopped(robot, tmp_
     )
     stop = threading.Event()
     stop.set()
-    RunLoop(rollouts(robot()), Observer(), store, tmp_path / "rollouts", 0.0, stop, logging.getLogger("test_run")).run(
-        run
-    )
+    RunLoop(
+        one_robot(rollouts(robot()), stop), Observer(), store, tmp_path / "rollouts", 0.0, stop, logging.getLogger("t")
+    ).run(run)
     assert read_state(run.run_dir)["status"] == "stopped"
     assert resume_run(tmp_path / "runs", run.run_id).next_index == 0
 

@@ -66,7 +66,12 @@ from symlearn_ros.robot.model import ARMS, DualArmModel, find_robot_dir
 from symlearn_ros.robot.rollout_execution import ArmRolloutExecutor, RolloutOutcome, StartTooSoon
 
 PARAMS = [
-    Param("arm", "", "left or right (default: the node's namespace)", choices=("", "left", "right")),
+    Param(
+        "arm",
+        "",
+        "left or right (default: the last part of the node's namespace, /left or /robot1/left)",
+        choices=("", "left", "right"),
+    ),
     Param("robot_dir", "", "folder with baxter_dual_arm.urdf/.yaml (default: installed share/symlearn_ros/urdf)"),
     Param("ik_tolerance", 0.001, "largest accepted IK position error [m]", range=(1e-6, 0.1)),
     Param("feedback_rate", 10.0, "action feedback rate [Hz, wall time]", range=(0.1, 1000.0)),
@@ -184,7 +189,7 @@ class ArmExecutor(RtLoopNode):
     def __init__(self) -> None:
         super().__init__("arm_executor")
         p = declare_parameters(self, PARAMS)
-        arm = p["arm"] or self.get_namespace().strip("/")
+        arm = p["arm"] or self.get_namespace().rsplit("/", 1)[-1]  # /left, or a robot's /robot1/left
         if arm not in ARMS:
             raise ValueError(f"arm must be 'left' or 'right' (parameter arm or namespace), got {arm!r}")
         self.arm, self.p = arm, p

@@ -36,13 +36,15 @@ GONE_CHECK = 2.0
 ACTIVE_STATES = frozenset({GoalStatus.STATUS_ACCEPTED, GoalStatus.STATUS_EXECUTING, GoalStatus.STATUS_CANCELING})
 
 
-#: The arms' actions whose goals keep the simulation at full speed: ``(reason, action name)``.
+#: The arms' actions whose goals keep the simulation at full speed: ``(reason, action name)``. Relative: in the
+#: bridge's namespace, its own robot's (``/left/...`` for the only robot, ``/robot1/left/...`` for robot1,
+#: where robot1's executors serve them: their namespace, and :mod:`symlearn_ros.robot_names`' remapping).
 ARM_ACTIONS = [
     action
     for arm in ARMS
     for action in (
-        (f"{arm} rollout", f"/{arm}/arm_executor/execute_rollout"),
-        (f"{arm} joint trajectory", f"/{arm}_arm_controller/follow_joint_trajectory"),
+        (f"{arm} rollout", f"{arm}/arm_executor/execute_rollout"),
+        (f"{arm} joint trajectory", f"{arm}_arm_controller/follow_joint_trajectory"),
     )
 ]
 

@@ -12,7 +12,11 @@ rollouts to ``/left/arm_executor`` and ``/right/arm_executor`` with one common
 start time, asks ``/reward_evaluator/evaluate`` for the reward, and after each
 update publishes ``~/progress`` (LearningProgress), checkpoints the run and
 refreshes ``~/markers`` (mean trajectories and surface, for RViz). At the end
-it writes ``report.md`` and plots in the run folder. ``~/stop`` stops the
+it writes ``report.md`` and plots in the run folder. With several robots (``robots``: their
+namespaces) the rollouts of an update run on whichever robot is free
+(:mod:`symlearn_ros.rollout_dispatch`), each robot's names under its namespace;
+``reset_every_rollout`` resets the sim before every rollout, so that a result does
+not depend on which robot ran the rollout. ``~/stop`` stops the
 current run after its current rollout (resume it later with its run id);
 ``~/status`` reports any run's state. Killed and restarted, the learner
 resumes a run from its last checkpoint (``resume_run_id``).
@@ -30,7 +34,7 @@ from __future__ import annotations
 import threading
 from pathlib import Path
 
-from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.callback_groups import CallbackGroup, ReentrantCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from std_srvs.srv import Trigger
@@ -44,6 +48,8 @@ from symlearn_ros.nodes.markers import path_markers, surface_markers
 from symlearn_ros.nodes.rollout_backend import RosRolloutBackend
 from symlearn_ros.nodes.rt_loop import ClockFollower
 from symlearn_ros.robot.model import COMMAND_MARGIN, DualArmModel, find_robot_dir
+from symlearn_ros.robot_names import robot_name
+from symlearn_ros.rollout_dispatch import RolloutDispatcher
 from symlearn_ros.rollout_orchestration import DualArmRollouts, RolloutSettings
 from symlearn_ros.run import (
     LearningRun,
@@ -113,6 +119,19 @@ PARAMS = [
     ),
     Param("robot_dir", "", "folder with baxter_dual_arm.urdf/.yaml (its workspace box bounds the commanded positions)"),
     Param(
+        "robots",
+        [""],
+        "namespaces of the robots the rollouts run on, each rollout on whichever is free (robot0: /robot0/clock, "
+        "/robot0/sim_bridge/reset ...); [''] is the only robot's names (/clock, /sim_bridge/reset ...); symlearn up "
+        "--robots N sets it",
+    ),
+    Param(
+        "reset_every_rollout",
+        False,
+        "reset the sim before every rollout, also of a task without a scene (path tasks: arms at home), so that a "
+        "rollout's result does not depend on the robot's previous rollout; symlearn up --robots N (N > 1) sets it",
+    ),
+    Param(
         "resume_interrupted",
         False,
         "at start, resume the interrupted run whose state changed last (a supervisor restarted the learner)",
@@ -125,6 +144,33 @@ STATE = {
     "stopped": LearningProgress.STATE_STOPPED,
     "failed": LearningProgress.STATE_FAILED,
 }
+
+
+class RobotLink:
+    """One robot as the learner sees it: its clock, followed on its ``/clock``, and its rollouts.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The learner node (its clients and the clock follower's hidden node).
+    robot : str
+        The robot's namespace ("": the only robot's names).
+    settings : RolloutSettings
+    stop : threading.Event
+        The run's stop request.
+    group : rclpy.callback_groups.CallbackGroup
+        Callback group of the clients.
+    """
+
+    def __init__(
+        self, node: Node, robot: str, settings: RolloutSettings, stop: threading.Event, group: CallbackGroup
+    ) -> None:
+        self.clock = SimClock()
+        # Not on the executor: see ClockFollower.
+        role = f"clock_{robot}" if robot else "clock"
+        self.follower = ClockFollower(node, self.clock.tick, role, topic=robot_name(robot, "/clock"))
+        backend = RosRolloutBackend(node, settings.service_timeout, group, robot)
+        self.rollouts = DualArmRollouts(backend, self.clock, settings, stop, node.get_logger())
 
 
 class Learner(Node):
@@ -142,22 +188,22 @@ class Learner(Node):
         self.stop_requested = threading.Event()
         self.current: LearningRun | None = None
         self.last_progress: dict[str, LearningProgress] = {}
-        self.sim_clock = SimClock()
-        self.clock_follower = ClockFollower(self, self.sim_clock.tick)  # not on the executor: see ClockFollower
         self.pub_progress = self.create_publisher(LearningProgress, "~/progress", LATCHED_QOS)
         self.pub_markers = self.create_publisher(MarkerArray, "~/markers", LATCHED_QOS)
-        backend = RosRolloutBackend(self, self.p["service_timeout"], group)
-        rollouts = DualArmRollouts(
-            backend, self.sim_clock, self._rollout_settings(), self.stop_requested, self.get_logger()
+        settings = self._rollout_settings()
+        self.robots = [RobotLink(self, robot, settings, self.stop_requested, group) for robot in self.p["robots"]]
+        dispatcher = RolloutDispatcher(
+            [r.rollouts for r in self.robots], self.stop_requested, self.get_logger(), list(self.p["robots"])
         )
         self.loop = RunLoop(
-            rollouts,
+            dispatcher,
             self,
             self.demos,
             self.data_dir / "rollouts",
             self.p["retry_pause"],
             self.stop_requested,
             self.get_logger(),
+            self.p["reset_every_rollout"],
         )
         self.worker = RunWorker(self.loop.run)
         self.create_service(StartLearning, "~/start_learning", self._on_start, callback_group=group)
@@ -201,8 +247,9 @@ class Learner(Node):
         )
 
     def destroy_node(self) -> None:
-        """Stop following /clock, then destroy the node."""
-        self.clock_follower.close()
+        """Stop following the robots' clocks, then destroy the node."""
+        for robot in self.robots:
+            robot.follower.close()
         super().destroy_node()
 
     # ------------------------------------------------------------ services
@@ -255,7 +302,8 @@ class Learner(Node):
             response.success, response.message = False, "no run in progress"
             return response
         self.stop_requested.set()
-        self.sim_clock.notify()  # a wait for the robot gives up now
+        for robot in self.robots:
+            robot.clock.notify()  # a wait for the robot gives up now
         response.success = True
         response.message = f"stopping run {self.current.run_id} after its current rollout; resume it with its run id"
         return response

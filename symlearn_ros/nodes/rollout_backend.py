@@ -5,7 +5,8 @@
 node and translates between its plain values and the messages:
 ``/<arm>/arm_executor/execute_rollout`` (ExecuteRollout),
 ``/sim_bridge/reset`` (ResetSim) and ``/reward_evaluator/evaluate``
-(EvaluateRollout). A goal's rclpy futures are mirrored into
+(EvaluateRollout), each of them in a robot's namespace when there are several
+(:func:`~symlearn_ros.robot_names.robot_name`). A goal's rclpy futures are mirrored into
 ``concurrent.futures`` futures by done-callbacks.
 """
 
@@ -25,6 +26,7 @@ from symlearn_msgs.srv import EvaluateRollout, ResetSim
 from symlearn_ros.nodes.action_client import ThreadSafeActionClient
 from symlearn_ros.nodes.common import array_to_points, sec_to_time, time_to_sec, wait_future
 from symlearn_ros.robot.model import ARMS
+from symlearn_ros.robot_names import robot_name
 from symlearn_ros.rollout_orchestration import ArmGoal, ArmResult, Failure, GoalInFlight, RolloutFailed, Score
 
 
@@ -109,22 +111,29 @@ class RosRolloutBackend:
         Wall seconds to wait for a server to be available and for a service to answer.
     group : rclpy.callback_groups.CallbackGroup
         Callback group of the clients.
+    robot : str
+        The robot's namespace ("": the only robot's names, ``/sim_bridge/reset`` ...).
     """
 
-    def __init__(self, node: Node, service_timeout: float, group: CallbackGroup) -> None:
+    def __init__(self, node: Node, service_timeout: float, group: CallbackGroup, robot: str = "") -> None:
         self.timeout = service_timeout
+        self.names = {
+            **{arm: robot_name(robot, f"/{arm}/arm_executor") for arm in ARMS},
+            "reset": robot_name(robot, "/sim_bridge/reset"),
+            "evaluate": robot_name(robot, "/reward_evaluator/evaluate"),
+        }
         self.executors = {
             arm: ThreadSafeActionClient(
-                node, ExecuteRollout, f"/{arm}/arm_executor/execute_rollout", callback_group=group
+                node, ExecuteRollout, f"{self.names[arm]}/execute_rollout", callback_group=group
             )
             for arm in ARMS
         }
-        self.reset_client = node.create_client(ResetSim, "/sim_bridge/reset", callback_group=group)
-        self.reward_client = node.create_client(EvaluateRollout, "/reward_evaluator/evaluate", callback_group=group)
+        self.reset_client = node.create_client(ResetSim, self.names["reset"], callback_group=group)
+        self.reward_client = node.create_client(EvaluateRollout, self.names["evaluate"], callback_group=group)
 
     def reset(self, task: str, seed: int) -> float:
         """Reset the sim to the task's initial state; return the sim time of its first state [s]."""
-        reset = self._call(self.reset_client, ResetSim.Request(task=task, seed=seed), "/sim_bridge/reset")
+        reset = self._call(self.reset_client, ResetSim.Request(task=task, seed=seed), self.names["reset"])
         if not reset.success:
             raise RolloutFailed(f"reset refused: {reset.message}")
         return time_to_sec(reset.stamp)
@@ -133,13 +142,13 @@ class RosRolloutBackend:
         """Send a goal to the arm's executor."""
         client = self.executors[goal.arm]
         if not client.wait_for_server(timeout_sec=self.timeout):
-            raise RolloutFailed(f"/{goal.arm}/arm_executor is not available")
+            raise RolloutFailed(f"{self.names[goal.arm]} is not available")
         return _Goal(client.send_goal_async(goal_message(goal))).in_flight
 
     def evaluate(self, task: str, left: ArmResult, right: ArmResult) -> Score:
         """Have the reward evaluator score both arms' results."""
         request = EvaluateRollout.Request(task=task, left=left.data, right=right.data)
-        reward = self._call(self.reward_client, request, "/reward_evaluator/evaluate").reward
+        reward = self._call(self.reward_client, request, self.names["evaluate"]).reward
         if not reward.success:
             raise RolloutFailed(f"not scored: {reward.message}")
         return Score(

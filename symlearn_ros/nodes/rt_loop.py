@@ -161,13 +161,20 @@ class ClockFollower:
         hands over what came meanwhile, in order, at fewer wake-ups (each costs the thread's wake and wait).
         The sleep of ``min_period`` after each batch is this rate limit, not a poll: the wait itself blocks
         on the subscription and ends when a message comes.
+    topic : str
+        The clock's topic (one robot's of several: ``/robot1/clock``).
     """
 
     def __init__(
-        self, node: Node, on_time: Callable[[float], None], role: str = "clock", min_period: float = 0.0
+        self,
+        node: Node,
+        on_time: Callable[[float], None],
+        role: str = "clock",
+        min_period: float = 0.0,
+        topic: str = "/clock",
     ) -> None:
         self._node = hidden_node(node, role)
-        sub = self._node.create_subscription(Clock, "/clock", lambda _m: None, 10)
+        sub = self._node.create_subscription(Clock, topic, lambda _m: None, 10)
         self._take = FastTake(self._node, [sub])
         self._on_time = on_time
         self._min_period = min_period
