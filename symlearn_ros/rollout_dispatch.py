@@ -13,9 +13,10 @@ That a result does not depend on which robot ran it is the rollouts' part: each 
 
 from __future__ import annotations
 
+import functools
 import queue
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from concurrent import futures
 from typing import Protocol
 
@@ -53,11 +54,7 @@ class RolloutDispatcher:
         self.stop = stop
         self.log = log
         # Long-lived threads, one per robot (a thread per update would fragment the heap, see RunWorker).
-        self._pool = (
-            futures.ThreadPoolExecutor(len(self.robots), thread_name_prefix="rollouts")
-            if len(self.robots) > 1
-            else None
-        )
+        self._threads = [_Worker(f"rollouts-{name}") for name in self.names] if len(self.robots) > 1 else []
 
     def score_all(self, requests: Sequence[RolloutRequest]) -> list[Score | None]:
         """Each request's score (None: not scored, or not started because of a stop request), in order.
@@ -73,10 +70,13 @@ class RolloutDispatcher:
         for k in range(len(requests)):
             pending.put(k)
         abort = threading.Event()  # a robot raised: the others take no further rollout either
-        if self._pool is None:
+        if not self._threads:
             self._serve(0, requests, pending, scores, abort)
             return scores
-        running = [self._pool.submit(self._serve, r, requests, pending, scores, abort) for r in range(len(self.robots))]
+        running = [
+            worker.submit(functools.partial(self._serve, r, requests, pending, scores, abort))
+            for r, worker in enumerate(self._threads)
+        ]
         futures.wait(running)
         for done in running:
             done.result()
@@ -100,7 +100,7 @@ class RolloutDispatcher:
                 k = pending.get_nowait()
             except queue.Empty:
                 return
-            if self._pool is not None:
+            if self._threads:
                 self.log.info(f"rollout {requests[k].rollout_id} on {self.names[robot]}")
             try:
                 scores[k] = self.robots[robot].score(requests[k])
@@ -110,5 +110,34 @@ class RolloutDispatcher:
 
     def close(self) -> None:
         """End the robots' threads (after their current rollouts)."""
-        if self._pool is not None:
-            self._pool.shutdown(wait=True)
+        for worker in self._threads:
+            worker.close()
+
+
+class _Worker:
+    """A daemon thread that runs the callables handed to it one after another (a process that ends does not
+    wait for a rollout in progress: its node is gone)."""
+
+    def __init__(self, name: str) -> None:
+        self._jobs: queue.SimpleQueue[tuple[Callable[[], object], futures.Future] | None] = queue.SimpleQueue()
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self._thread.start()
+
+    def submit(self, job: Callable[[], object]) -> futures.Future:
+        """Run ``job`` after the jobs before it; its future has its result or exception."""
+        done: futures.Future = futures.Future()
+        self._jobs.put((job, done))
+        return done
+
+    def close(self) -> None:
+        """End the thread after the jobs handed to it so far."""
+        self._jobs.put(None)
+        self._thread.join()
+
+    def _run(self) -> None:
+        while (item := self._jobs.get()) is not None:
+            job, done = item
+            try:
+                done.set_result(job())
+            except BaseException as exc:
+                done.set_exception(exc)

@@ -26,7 +26,15 @@ from reliability_helpers import READY, wait_for, write_teacher_demos
 from test_rollout_orchestration import SETTINGS, FakeRobot, fail, request, rollouts
 
 from symlearn_ros.launcher import NODES, ROBOT_NODES, NodeSystem, node_specs, params_file, session_params
-from symlearn_ros.robot_names import ARMS, ROBOT_TOPICS, remap_rules, robot_name, robot_namespaces, robot_side_names
+from symlearn_ros.robot_names import (
+    ARMS,
+    ROBOT_ACTIONS,
+    ROBOT_TOPICS,
+    remap_rules,
+    robot_name,
+    robot_namespaces,
+    robot_side_names,
+)
 from symlearn_ros.rollout_dispatch import RolloutDispatcher
 from symlearn_ros.rollout_orchestration import Failure, RolloutRequest, Score
 from symlearn_ros.ros_domain import pick_domain_id
@@ -65,6 +73,21 @@ def test_an_updates_rollouts_run_on_both_robots_at_once_each_score_at_its_index(
     assert [s.reward for s in scores] == [0.0, -1.0, -2.0, -3.0, -4.0, -5.0]
     assert len(robots[0].ran) == len(robots[1].ran) == 3  # the barrier: each took one while the other ran one
     assert sorted(robots[0].ran + robots[1].ran) == [r.rollout_id for r in requests(6)]
+
+
+def test_the_robots_threads_are_long_lived_daemons():
+    """One thread per robot for every update (a thread per update fragments the heap), daemons (a learner that
+    ends does not wait for a rollout in progress)."""
+    seen = []
+    gate = threading.Barrier(2)
+    robots = [Scorer(gate, lambda req: seen.append(threading.current_thread()) or Score(0.0, {}, {})) for _ in "ab"]
+    dispatcher = RolloutDispatcher(robots, threading.Event(), LOG)
+    try:
+        for _ in range(3):
+            dispatcher.score_all(requests(2))
+    finally:
+        dispatcher.close()
+    assert len(seen) == 6 and len(set(seen)) == 2 and all(t.daemon for t in seen)
 
 
 def test_one_robot_scores_in_the_callers_thread_in_order():
@@ -199,6 +222,19 @@ def test_two_robots_have_their_nodes_under_their_namespaces_with_remapped_names(
         "robot0_sim_bridge",
         "robot1_sim_bridge",
     ]
+
+
+def test_each_bridge_watches_its_own_robots_arm_actions():
+    """The bridge's idle pacing watches relative names: in /robot1 they are robot1's executors' actions (their
+    namespace's ``~/execute_rollout``, the remapped FollowJointTrajectory)."""
+    from symlearn_ros.nodes.idle import ARM_ACTIONS
+
+    served = {f"/robot1/{arm}/arm_executor/execute_rollout" for arm in ARMS}
+    served |= {robot_name("robot1", action) for action in ROBOT_ACTIONS}
+    assert {f"/robot1/{name}" for _, name in ARM_ACTIONS} == served
+    assert {f"/{name}" for _, name in ARM_ACTIONS} == {f"/{arm}/arm_executor/execute_rollout" for arm in ARMS} | set(
+        ROBOT_ACTIONS
+    )
 
 
 # ================================================== 2. over DDS

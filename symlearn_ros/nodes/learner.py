@@ -12,14 +12,13 @@ rollouts to ``/left/arm_executor`` and ``/right/arm_executor`` with one common
 start time, asks ``/reward_evaluator/evaluate`` for the reward, and after each
 update publishes ``~/progress`` (LearningProgress), checkpoints the run and
 refreshes ``~/markers`` (mean trajectories and surface, for RViz). At the end
-it writes ``report.md`` and plots in the run folder. With several robots (``robots``: their
-namespaces) the rollouts of an update run on whichever robot is free
-(:mod:`symlearn_ros.rollout_dispatch`), each robot's names under its namespace;
-``reset_every_rollout`` resets the sim before every rollout, so that a result does
-not depend on which robot ran the rollout. ``~/stop`` stops the
-current run after its current rollout (resume it later with its run id);
+it writes ``report.md`` and plots in the run folder. ``~/stop`` stops the
+current run after its current rollouts (resume it later with its run id);
 ``~/status`` reports any run's state. Killed and restarted, the learner
-resumes a run from its last checkpoint (``resume_run_id``).
+resumes a run from its last checkpoint (``resume_run_id``). With several robots (``robots``: their
+namespaces) an update's rollouts run on whichever robot is free (:mod:`symlearn_ros.rollout_dispatch`), each
+robot's names under its namespace, and the node's clock follows robot0's; ``reset_every_rollout`` resets the
+sim before every rollout, so that a result does not depend on which robot ran the rollout.
 
 The node is an adapter: the run's course is :mod:`symlearn_ros.run_loop`, a
 rollout's course and its retry policy :mod:`symlearn_ros.rollout_orchestration`
