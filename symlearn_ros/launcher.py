@@ -3,7 +3,8 @@
 ``launch``/``launch_ros`` are not available with the ROS wheels used here, so
 this module does what ``launch/symlearn.launch.py`` does on a ROS 2 install:
 one process per node (the same modules ``ros2 run symlearn_ros <node>`` runs),
-namespaces ``left``/``right`` for the two arm executors, and the parameters of
+namespaces ``left``/``right`` for the two arm executors (robot K of several: its
+nodes under ``robotK``, :func:`node_specs`), and the parameters of
 ``config/symlearn.yaml`` (:func:`params_file`), handed to every node with
 ``--params-file``, followed by a second file with the session's own values
 (data directory, seed, ...). On top it gives the session a private
