@@ -237,6 +237,17 @@ def test_each_bridge_watches_its_own_robots_arm_actions():
     )
 
 
+def test_up_and_main_take_a_number_of_robots_of_at_least_one(capsys):
+    from symlearn_ros.cli import build_parser
+
+    parser = build_parser()
+    assert parser.parse_args(["up"]).robots == 1 and parser.parse_args(["up", "--robots", "2"]).robots == 2
+    assert parser.parse_args(["main", "--quick", "--robots", "3"]).robots == 3
+    with pytest.raises(SystemExit):
+        parser.parse_args(["up", "--robots", "0"])
+    assert "at least 1 robot" in capsys.readouterr().err
+
+
 # ================================================== 2. over DDS
 #: Topics of two robots that are no robot's (the shared nodes', ROS's own).
 SHARED_TOPIC = re.compile(r"^/(learner|demo_recorder|rosout|parameter_events)(/|$)")
