@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from symlearn_ros.client import record_demos, run_learning, system_params
-from symlearn_ros.launcher import NodeSystem, ros_environment
+from symlearn_ros.launcher import NodeSystem, use_ros_environment
 from symlearn_ros.ros_domain import pick_domain_id
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
@@ -242,7 +242,7 @@ def main() -> int:
     parser.add_argument("--domain-id", type=int, default=None, help="ROS domain of the nodes (default: a free one)")
     args = parser.parse_args()
     domain = pick_domain_id() if args.domain_id is None else args.domain_id
-    os.environ.update(ros_environment(domain))  # this process's client joins the nodes' domain and transport
+    use_ros_environment(domain)  # this process's client joins the nodes' domain and transport
     print(f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
     if args.idle_seconds > 0:
         with tempfile.TemporaryDirectory() as tmp:

@@ -143,13 +143,13 @@ def phase(args: argparse.Namespace) -> int:
     from std_msgs.msg import Float64MultiArray
 
     from symlearn_ros.client import system_params
-    from symlearn_ros.launcher import NodeSystem, ros_environment
+    from symlearn_ros.launcher import NodeSystem, use_ros_environment
     from symlearn_ros.nodes.common import CONTROL_SUB_QOS
     from symlearn_ros.ros_client import RosClient
     from symlearn_ros.ros_domain import pick_domain_id
 
     domain = pick_domain_id()
-    os.environ.update(ros_environment(domain, args.phase))  # this process's clients use the transport too
+    use_ros_environment(domain, transport=args.phase)  # this process's clients use the transport too
     shm_before = shm_files()
     out: dict[str, object] = {
         "transport": args.phase,

@@ -399,14 +399,14 @@ def main(argv: list[str] | None = None) -> int:
         return run_relay(args)
 
     from symlearn_ros.client import record_demos, system_params
-    from symlearn_ros.launcher import NodeSystem, ros_environment
+    from symlearn_ros.launcher import NodeSystem, ros_environment, use_ros_environment
     from symlearn_ros.ros_domain import pick_domain_id
     from symlearn_ros.supervisor import Supervisor
 
     tmp = Path(tempfile.mkdtemp(prefix="symlearn_soak_")) if args.data is None else args.data
     data, logs = tmp / "data", tmp / "logs"
     domain = pick_domain_id(random.Random(args.seed * 31 + os.getpid()))
-    os.environ.update(ros_environment(domain))  # this process's client joins the nodes' domain and transport
+    use_ros_environment(domain)  # this process's client joins the nodes' domain and transport
     params = system_params(data)
     params["learner"] = {
         "rollout_timeout": 60.0,

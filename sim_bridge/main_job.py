@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 from importlib import resources
@@ -26,7 +25,7 @@ import numpy as np
 
 from symlearn_ros import towel_fold
 from symlearn_ros.client import record_demos, run_learning, system_params
-from symlearn_ros.launcher import NodeSystem, ros_environment
+from symlearn_ros.launcher import NodeSystem, use_ros_environment
 from symlearn_ros.markdown import markdown_table
 from symlearn_ros.report import plot_reward_curves
 from symlearn_ros.robot_names import robot_name, robot_namespaces
@@ -351,7 +350,7 @@ def run(args: argparse.Namespace) -> int:
     robots = tuple(robot_namespaces(getattr(args, "robots", 1)))
     system = NodeSystem(None, out / "logs", params, robots=len(robots))
     domain = system.reserve()
-    os.environ.update(ros_environment(domain))  # this process's client joins the nodes' domain and transport
+    use_ros_environment(domain)  # this process's client joins the nodes' domain and transport
     log(f"starting {len(system.nodes)} nodes on ROS_DOMAIN_ID={domain} (localhost only); logs in {out / 'logs'}")
     system.start()
     runs: dict[str, Path] = {}

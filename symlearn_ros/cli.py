@@ -4,6 +4,7 @@ Subcommands::
 
     symlearn main [--quick] [--robots N]  README's main job (the towel scenario end to end)
     symlearn up [--domain-id N] [--log-dir DIR] [--realtime] [--robots N] [--no-respawn]
+                [--nodes LIST] [--join] [--discovery {localhost,subnet}] [--peer HOST ...]
     symlearn demo record --task TASK --count K [--seed S]
     symlearn demo list [--task TASK]
     symlearn demo delete NAME
@@ -17,7 +18,8 @@ Subcommands::
 
 Commands that talk to a running system find it by ``--domain-id``, else
 ``ROS_DOMAIN_ID``, else the session file ``symlearn up`` wrote in the data
-directory. Modules are imported lazily so that the ROS-free commands never
+directory, with that file's discovery range unless ``--discovery`` says
+otherwise (``--peer`` for hosts beyond multicast). Modules are imported lazily so that the ROS-free commands never
 import rclpy. The commands that need the simulator (``main``, ``experiment
 table2``) are entry points of the group :data:`COMMAND_GROUP` that the
 project's packaging registers for ``sim_bridge``: the library never imports
@@ -32,6 +34,8 @@ import importlib.metadata
 import sys
 from collections.abc import Sequence
 from types import ModuleType
+
+from symlearn_ros.launcher import DISCOVERY
 
 TASKS = ["path_plane", "path_sphere", "path_cylinder", "valve", "towel_fold"]
 STRATEGIES = ["DL", "SL", "RSL"]
@@ -65,12 +69,31 @@ def _robot_count(text: str) -> int:
     return count
 
 
+def _add_discovery_options(p: argparse.ArgumentParser, default: str | None) -> None:
+    p.add_argument(
+        "--discovery",
+        choices=DISCOVERY,
+        default=default,
+        help="DDS discovery range: this machine only, or its subnet for a system across hosts "
+        f"(default: {default or 'the session file, else localhost'})",
+    )
+    p.add_argument(
+        "--peer",
+        action="append",
+        default=[],
+        metavar="HOST",
+        help="another host of the system, for unicast discovery where multicast does not pass (repeatable; "
+        "with --discovery subnet)",
+    )
+
+
 def _add_session_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--domain-id", type=int, default=None, help="ROS_DOMAIN_ID of the running system (default: env or session file)"
     )
     p.add_argument("--data-dir", default=None, help="data directory (default: $SYMLEARN_DATA_DIR or ./symlearn_data)")
     p.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for the system to answer")
+    _add_discovery_options(p, None)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -114,6 +137,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--no-respawn", action="store_true", help="do not restart a node that exits: stop every node instead"
     )
+    p.add_argument(
+        "--nodes",
+        type=lambda text: [name for name in text.split(",") if name],
+        default=None,
+        metavar="LIST",
+        help="start only these nodes (comma-separated labels, kinds such as sim_bridge, robot namespaces such as "
+        "robot1, or the groups shared and robots; default: all)",
+    )
+    p.add_argument(
+        "--join",
+        action="store_true",
+        help="add the nodes to the system already running on --domain-id (here or on another host) instead of "
+        "reserving a domain",
+    )
+    _add_discovery_options(p, "localhost")
     p.set_defaults(module="symlearn_ros.client", func_name="cmd_up")
 
     p = sub.add_parser("demo", help="kinesthetic demonstrations")

@@ -16,7 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from threading import Event
 
-from symlearn_ros.launcher import NodeSystem, StopRequested, read_session, ros_environment, stop_on_signals
+from symlearn_ros.launcher import NodeSystem, StopRequested, read_session, stop_on_signals, use_ros_environment
 from symlearn_ros.robot_names import robot_name
 from symlearn_ros.ros_domain import DomainInUse
 from symlearn_ros.supervisor import NO_RESPAWN, RespawnPolicy, Supervisor
@@ -30,19 +30,26 @@ def data_dir_of(args: argparse.Namespace) -> Path:
 
 
 def _use_domain(args: argparse.Namespace) -> int:
-    """Select the ROS domain of the running system for this process."""
+    """Select the ROS domain of the running system for this process, and its discovery range and peers: the
+    options', else those of the session file if it is of that domain, else localhost."""
+    session = read_session(data_dir_of(args)) or {}
     domain = getattr(args, "domain_id", None)
     if domain is None and os.environ.get("ROS_DOMAIN_ID"):
         domain = int(os.environ["ROS_DOMAIN_ID"])
     if domain is None:
-        session = read_session(data_dir_of(args))
-        if session is None:
+        if not session:
             raise SystemExit(
                 "no running system found: pass --domain-id, set ROS_DOMAIN_ID, or start one with `symlearn up` "
                 f"(session file in {data_dir_of(args)})"
             )
         domain = int(session["domain_id"])
-    os.environ.update(ros_environment(domain))  # the nodes' domain, discovery range and DDS transport
+    ours = session if session.get("domain_id") == domain else {}
+    discovery = getattr(args, "discovery", None) or ours.get("discovery", "localhost")
+    peers = getattr(args, "peer", None) or ours.get("peers", [])
+    try:
+        use_ros_environment(domain, discovery=discovery, peers=peers)  # as the nodes have it
+    except ValueError as exc:
+        raise SystemExit(f"symlearn: {exc}") from exc
     return domain
 
 
@@ -69,12 +76,26 @@ def system_params(data_dir: Path, realtime: bool = False, seed: int = 0) -> dict
 def cmd_up(args: argparse.Namespace) -> int:
     """``symlearn up``: start every node, restart those that exit (unless ``--no-respawn``), stop all on Ctrl-C,
     SIGTERM or SIGHUP, or when a node exits more often than the respawn policy allows (exit code 1).
-    A ``--domain-id`` in use or reserved on this machine is refused (exit code 1)."""
+    A ``--domain-id`` in use or reserved on this machine is refused (exit code 1), unless ``--join`` adds the nodes
+    to the system running on it; bad node names or discovery settings too (exit code 2)."""
     data = data_dir_of(args)
     log_dir = Path(args.log_dir) if args.log_dir else data / "logs" / time.strftime("%Y%m%d-%H%M%S")
     params = system_params(data, args.realtime, args.seed)
     params["learner"] = {"resume_interrupted": not args.no_respawn}  # a restarted learner goes on with its run
-    system = NodeSystem(args.domain_id, log_dir, params, robots=args.robots)
+    try:
+        system = NodeSystem(
+            args.domain_id,
+            log_dir,
+            params,
+            args.nodes,
+            robots=args.robots,
+            discovery=args.discovery,
+            peers=tuple(args.peer),
+            join=args.join,
+        )
+    except ValueError as exc:
+        print(f"symlearn: {exc}", file=sys.stderr)
+        return 2
     try:
         domain = system.reserve()
     except DomainInUse as exc:
@@ -85,17 +106,23 @@ def cmd_up(args: argparse.Namespace) -> int:
     def report(message: str) -> None:
         print(f"symlearn: {message}", file=sys.stderr, flush=True)
 
-    supervisor = Supervisor(system, policy, report, on_restart=lambda _label: system.write_session(data))
+    def write_session(_label: str = "") -> Path | None:  # a joining system's clients use the joined one's file
+        return None if args.join else system.write_session(data)
+
+    supervisor = Supervisor(system, policy, report, on_restart=write_session)
     stop_on_signals()
     session: Path | None = None  # written once the nodes are started
     try:
         removed = system.start()
-        session = system.write_session(data)
+        session = write_session()
+        reach = "localhost only" if args.discovery == "localhost" else "subnet discovery"
+        reach += f", peers {', '.join(args.peer)}" if args.peer else ""
+        joined = ", joining the system running there" if args.join else ""
         print(
-            f"symlearn: {len(system.nodes)} nodes of {args.robots} robot(s) up on ROS_DOMAIN_ID={domain} (localhost "
-            f"only); logs in {log_dir}"
+            f"symlearn: {len(system.nodes)} nodes of {args.robots} robot(s) up on ROS_DOMAIN_ID={domain} ({reach}"
+            f"{joined}); logs in {log_dir}"
         )
-        print(f"  session file {session}; in another shell: export ROS_DOMAIN_ID={domain}")
+        print(f"  session file {session or 'none (joined)'}; in another shell: export ROS_DOMAIN_ID={domain}")
         if removed:
             print(f"  removed {removed} stale Fast DDS shared-memory files of processes that no longer exist")
         respawn = (

@@ -100,6 +100,35 @@ def node_specs(robots: int = 1) -> list[NodeSpec]:
     return specs + [spec._replace(remaps=shared) for spec in NODES if spec.label not in ROBOT_NODES]
 
 
+#: Groups of nodes that a selection (``NodeSystem.labels``, ``symlearn up --nodes``) may name besides labels,
+#: kinds (``sim_bridge``: every robot's) and robot namespaces (``robot1``: all of robot1's nodes).
+NODE_GROUPS = {
+    "shared": lambda spec: spec.kind not in ROBOT_NODES,
+    "robots": lambda spec: spec.kind in ROBOT_NODES,
+}
+
+
+def select_nodes(specs: Sequence[NodeSpec], wanted: Sequence[str]) -> list[NodeSpec]:
+    """The nodes of ``specs`` that ``wanted`` names: labels, kinds, robot namespaces or :data:`NODE_GROUPS`.
+
+    Raises
+    ------
+    ValueError
+        If a name is none of these; the message lists the names there are.
+    """
+    robots = {spec.robot for spec in specs if spec.robot}
+    known = {spec.label for spec in specs} | {spec.kind for spec in specs} | robots | set(NODE_GROUPS)
+    unknown = set(wanted) - known
+    if unknown:
+        raise ValueError(f"unknown nodes {sorted(unknown)}; known: {sorted(known)}")
+    groups = [NODE_GROUPS[name] for name in wanted if name in NODE_GROUPS]
+    return [
+        spec
+        for spec in specs
+        if {spec.label, spec.kind, spec.robot} & set(wanted) or any(in_group(spec) for in_group in groups)
+    ]
+
+
 SESSION_FILE = "session.json"
 #: The session's own parameters (per node, over the params file's), written into the log folder.
 SESSION_PARAMS_FILE = "params.yaml"
@@ -118,6 +147,16 @@ TRANSPORTS = ("udp", "shm")
 DISCOVERY = ("localhost", "subnet")
 
 
+def check_network(transport: str, discovery: str, peers: Sequence[str]) -> None:
+    """Refuse an unknown transport or discovery range, and peers without subnet discovery (ValueError)."""
+    if transport not in TRANSPORTS:
+        raise ValueError(f"unknown transport {transport!r}; known: {TRANSPORTS}")
+    if discovery not in DISCOVERY:
+        raise ValueError(f"unknown discovery range {discovery!r}; known: {DISCOVERY}")
+    if peers and discovery != "subnet":
+        raise ValueError("peers on other hosts need discovery='subnet'")
+
+
 def ros_environment(
     domain_id: int, transport: str = "udp", discovery: str = "localhost", peers: Sequence[str] = ()
 ) -> dict[str, str]:
@@ -128,12 +167,7 @@ def ros_environment(
     :data:`FASTDDS_SUBNET_PROFILE`. The caller's own Fast DDS profile is replaced too: the node system's
     guarantees depend on it.
     """
-    if transport not in TRANSPORTS:
-        raise ValueError(f"unknown transport {transport!r}; known: {TRANSPORTS}")
-    if discovery not in DISCOVERY:
-        raise ValueError(f"unknown discovery range {discovery!r}; known: {DISCOVERY}")
-    if peers and discovery != "subnet":
-        raise ValueError("peers on other hosts need discovery='subnet'")
+    check_network(transport, discovery, peers)
     env = dict(os.environ)
     env["ROS_DOMAIN_ID"] = str(domain_id)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = discovery.upper()
@@ -148,6 +182,19 @@ def ros_environment(
         env.pop("FASTRTPS_DEFAULT_PROFILES_FILE", None)
     env.setdefault("PYTHONUNBUFFERED", "1")
     env.setdefault("MPLBACKEND", "Agg")
+    return env
+
+
+def use_ros_environment(domain_id: int, **kwargs: Any) -> dict[str, str]:
+    """Give this process (its ROS clients) the environment of :func:`ros_environment` and return it.
+
+    Variables that it leaves out (a caller's ``ROS_STATIC_PEERS`` in a localhost session, the profile of the
+    ``shm`` transport) are removed here too, which ``os.environ.update`` alone would keep.
+    """
+    env = ros_environment(domain_id, **kwargs)
+    for name in set(os.environ) - set(env):
+        del os.environ[name]
+    os.environ.update(env)
     return env
 
 
@@ -245,9 +292,17 @@ class NodeSystem:
         Per-label parameters over those of :func:`params_file`, e.g. ``{"sim_bridge": {"mode": "realtime"}}``;
         the key ``"*"`` applies to every node (e.g. ``data_dir``).
     labels : list of str, optional
-        Subset of the nodes to run, by label or kind (``sim_bridge``: every robot's; default: all).
+        Subset of the nodes to run (:func:`select_nodes`: labels, kinds, robot namespaces, ``shared``,
+        ``robots``; default: all).
     transport : str
         DDS transport of every node, one of :data:`TRANSPORTS`.
+    discovery : str
+        Discovery range of every node, one of :data:`DISCOVERY`; ``subnet`` for a system across hosts.
+    peers : tuple of str
+        Other hosts' names or addresses for unicast discovery (``discovery="subnet"`` only).
+    join : bool
+        The nodes join the running system on ``domain_id`` (another launcher on this machine, or on another
+        host) instead of reserving a domain of their own.
     robots : int
         Number of simulated robots (:func:`node_specs`); with more than one the learner gets their namespaces
         (its ``robots``) and resets the arms before every rollout (``reset_every_rollout``), unless ``params``
@@ -260,16 +315,18 @@ class NodeSystem:
     labels: list[str] | None = None
     transport: str = "udp"
     robots: int = 1
+    discovery: str = "localhost"
+    peers: tuple[str, ...] = ()
+    join: bool = False
     nodes: dict[str, NodeProcess] = field(default_factory=dict)
     _reservation: DomainReservation | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
+        check_network(self.transport, self.discovery, self.peers)
+        if self.join and self.domain_id is None:
+            raise ValueError("joining a running system needs its domain id")
         specs = node_specs(self.robots)
-        known = {spec.label for spec in specs} | {spec.kind for spec in specs}
-        wanted = set(self.labels or known)
-        if wanted - known:
-            raise ValueError(f"unknown nodes {sorted(wanted - known)}; known: {sorted(known)}")
-        self.specs = [spec for spec in specs if spec.label in wanted or spec.kind in wanted]
+        self.specs = select_nodes(specs, self.labels) if self.labels else specs
         if self.robots > 1:
             learner = {"robots": robot_namespaces(self.robots), "reset_every_rollout": True}
             self.params = {**self.params, "learner": {**learner, **self.params.get("learner", {})}}
@@ -288,17 +345,18 @@ class NodeSystem:
         """The environment the nodes run in (once :meth:`reserve` chose the domain)."""
         if self.domain_id is None:
             raise RuntimeError("no domain yet: reserve() or start() first")
-        return ros_environment(self.domain_id, self.transport)
+        return ros_environment(self.domain_id, self.transport, self.discovery, self.peers)
 
     def reserve(self) -> int:
-        """Reserve the session's domain until :meth:`stop`: ``domain_id``, or a free one; returns it.
+        """Reserve the session's domain until :meth:`stop`: ``domain_id``, or a free one; returns it. A system that
+        joins another one reserves nothing (its domain is that system's).
 
         Raises
         ------
         symlearn_ros.ros_domain.DomainInUse
             If ``domain_id`` is in use or reserved on this machine, or no id is free.
         """
-        if self._reservation is None:
+        if self._reservation is None and not self.join:
             self._reservation = DomainReservation(self.domain_id)
             self.domain_id = self._reservation.domain_id
         return self.domain_id
@@ -366,6 +424,8 @@ class NodeSystem:
             "log_dir": str(Path(self.log_dir).resolve()),
             "pids": {label: n.pid for label, n in self.nodes.items()},
             "robots": robot_namespaces(self.robots),
+            "discovery": self.discovery,
+            "peers": list(self.peers),
             "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
         }
         path.write_text(json.dumps(info, indent=2) + "\n")

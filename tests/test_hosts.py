@@ -4,19 +4,31 @@
 the UDP profile without the loopback-only locator; ``--peer HOST`` adds unicast discovery peers for networks
 without multicast. Over DDS: two processes with that environment find each other, in a network namespace
 with only a loopback interface, so that no discovery traffic of a test leaves this machine; and no peer or
-subnet setting leaks into a localhost session.
+subnet setting leaks into a localhost session. A host runs part of the system (``--nodes``) and joins
+another host's domain (``--join``): two launchers on this machine stand in for two hosts.
 """
 
 from __future__ import annotations
 
+import argparse
 import os
 import shutil
 import subprocess
 import sys
 
 import pytest
+from nodesys import SymlearnUp
+from reliability_helpers import wait_for, write_teacher_demos
 
-from symlearn_ros.launcher import FASTDDS_PROFILE, FASTDDS_SUBNET_PROFILE, ros_environment
+from symlearn_ros.launcher import (
+    FASTDDS_PROFILE,
+    FASTDDS_SUBNET_PROFILE,
+    ROBOT_NODES,
+    NodeSystem,
+    read_session,
+    ros_environment,
+)
+from symlearn_ros.ros_domain import DomainInUse, pick_domain_id
 
 #: Run in a network namespace of its own: a talker process, then a listener that prints what it heard.
 PAIR = """
@@ -95,3 +107,79 @@ def test_two_processes_with_subnet_discovery_and_a_static_peer_talk_over_udp():
         check=True,
     )
     assert heard.stdout.strip() == "from the other host", heard.stderr[-2000:]
+
+
+# ================================================== parts of a system, joined
+def test_a_host_starts_the_nodes_it_names_by_label_kind_robot_or_group(tmp_path):
+    def labels(names: list[str], robots: int = 2) -> list[str]:
+        return sorted(NodeSystem(None, tmp_path, labels=names, robots=robots).nodes)
+
+    assert labels(["shared", "robot1"]) == sorted(
+        ["learner", "demo_recorder", *(f"robot1_{kind}" for kind in ROBOT_NODES)]
+    )
+    assert labels(["robots"], robots=1) == sorted(ROBOT_NODES)
+    assert labels(["sim_bridge", "robot0_reward_evaluator"]) == sorted(
+        ["robot0_sim_bridge", "robot1_sim_bridge", "robot0_reward_evaluator"]
+    )
+    with pytest.raises(ValueError, match=r"unknown nodes \['robot2'\]; known: .*'robot1'.*'shared'"):
+        NodeSystem(None, tmp_path, labels=["robot2"], robots=2)
+
+
+def test_a_joining_system_takes_the_domain_in_use_and_its_clients_the_sessions_discovery(tmp_path, monkeypatch):
+    from symlearn_ros.client import _use_domain
+
+    first = NodeSystem(None, tmp_path / "a", discovery="subnet", peers=("10.0.0.7",))
+    try:
+        domain = first.reserve()
+        with pytest.raises(DomainInUse):
+            NodeSystem(domain, tmp_path / "b").reserve()
+        joined = NodeSystem(domain, tmp_path / "b", labels=["robots"], join=True, discovery="subnet")
+        assert joined.reserve() == domain and joined.env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SUBNET"
+        first.write_session(tmp_path / "data")
+    finally:
+        first.stop()
+    with pytest.raises(ValueError, match="joining a running system needs its domain id"):
+        NodeSystem(None, tmp_path / "c", join=True)
+    for name in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_STATIC_PEERS"):
+        monkeypatch.delenv(name, raising=False)
+    monkeypatch.setenv("FASTRTPS_DEFAULT_PROFILES_FILE", str(FASTDDS_PROFILE))  # restored after the test
+    args = argparse.Namespace(data_dir=str(tmp_path / "data"), domain_id=None, discovery=None, peer=[])
+    assert _use_domain(args) == domain
+    assert os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SUBNET" and os.environ["ROS_STATIC_PEERS"] == "10.0.0.7"
+    args.domain_id = domain + 1  # another domain than the session file's: localhost, as without one
+    _use_domain(args)
+    assert os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST" and "ROS_STATIC_PEERS" not in os.environ
+
+
+@pytest.mark.timeout(600)
+def test_robots_started_by_a_second_launcher_that_joins_take_the_learners_rollouts(tmp_path, monkeypatch):
+    """Two ``symlearn up`` as on two hosts (here on one, localhost discovery): the first runs the learner, the
+    recorder and robot0, the second joins its domain with robot1 only; a learning run uses both robots."""
+    from symlearn_msgs.msg import LearningProgress
+    from symlearn_msgs.srv import StartLearning
+    from symlearn_ros.client import run_learning
+    from symlearn_ros.ros_client import RosClient
+
+    domain = pick_domain_id()
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(domain))
+    write_teacher_demos(tmp_path / "a" / "data", "path_plane", 4)
+    (tmp_path / "b").mkdir()
+    first = SymlearnUp(tmp_path / "a", domain, "--robots", "2", "--nodes", "shared,robot0")
+    second = None
+    try:
+        wait_for(lambda: read_session(first.data) is not None, 120, "the first launcher's session file")
+        second = SymlearnUp(tmp_path / "b", domain, "--robots", "2", "--nodes", "robot1", "--join")
+        with RosClient("test_join") as client:
+            request = StartLearning.Request(
+                strategy="RSL", task="path_plane", surface="plane", n_updates=1, n_rollouts=2, seed=5
+            )
+            final, _ = run_learning(client, request, 600, lambda _m: None, rollouts=False, robots=("robot0", "robot1"))
+        assert final.state == LearningProgress.STATE_COMPLETED, final.message
+        assert "joining the system running there" in second.output() and "session file none" in second.output()
+        for up, robot in ((first, "robot0"), (second, "robot1")):
+            assert "-i0000-r" in up.log(f"{robot}_reward_evaluator"), robot  # each scored some of the rollouts
+        assert not (second.data / "session.json").exists()
+    finally:
+        for up in (second, first):
+            if up is not None:
+                up.close()
