@@ -145,7 +145,7 @@ def _result(mean, cov, new_mean, new_cov, chol, eta, p):
     )
 
 
-def coupled_step(mean, cov, chol, samples, rewards, epsilon, cov_share=None):
+def coupled_step(mean, cov, chol, samples, rewards, epsilon, cov_share=None, weights=None):
     """One shared step for mean and covariance: the moment projection of (1 - a) pi_old + a p."""
     eta, p, mu, scatter = _weighted(samples, rewards, epsilon)
     delta = mu - mean
@@ -161,13 +161,13 @@ def coupled_step(mean, cov, chol, samples, rewards, epsilon, cov_share=None):
     return _result(mean, cov, mean + lo[:, None] * delta, 0.5 * (c + c.transpose(0, 2, 1)), chol, eta, p)
 
 
-def ml_floor_step(mean, cov, chol, samples, rewards, epsilon, cov_share=None):
+def ml_floor_step(mean, cov, chol, samples, rewards, epsilon, cov_share=None, weights=None):
     """Plain weighted ML (a = 1) with a 1e-6 variance floor: the KL is not bounded."""
     eta, p, mu, scatter = _weighted(samples, rewards, epsilon)
     return _result(mean, cov, mu, scatter + 1e-6 * np.eye(mean.shape[1]), chol, eta, p)
 
 
-def mean_only_step(mean, cov, chol, samples, rewards, epsilon, cov_share=None):
+def mean_only_step(mean, cov, chol, samples, rewards, epsilon, cov_share=None, weights=None):
     """Fixed covariance, mean step bounded by the full epsilon."""
     eta, p, mu, _ = _weighted(samples, rewards, epsilon)
     delta = mu - mean

@@ -553,7 +553,7 @@ class Strategy(ABC):
 
 
 def update_batches(
-    strategies: Sequence[Strategy], proposals: Sequence[Proposal], rewards: Sequence[object]
+    strategies: Sequence[Strategy], proposals: Sequence[Proposal], rewards: Sequence[object], *, kl: bool = True
 ) -> list[UpdateInfo]:
     """Update several strategies, each from the rewards of its proposal, at once.
 
@@ -571,6 +571,10 @@ def update_batches(
     proposals : sequence of Proposal
         Each strategy's batched proposal since its last update.
     rewards : sequence of array_like, shapes (B_i, R_i)
+    kl : bool
+        Compute the ``"weighted_ml"`` M-step's ``KL(new || old)``
+        (:func:`~symlearn_ros.reps.update_validated`); ``kl`` and
+        ``kl_blocks`` are NaN for it if not.
 
     Returns
     -------
@@ -590,7 +594,7 @@ def update_batches(
             blocks.append(reps)
             samples.append(params[:, :, sl])
             block_rewards.append(rew)
-    results = update_validated(blocks, samples, block_rewards)
+    results = update_validated(blocks, samples, block_rewards, kl=kl)
     infos, start = [], 0
     for strategy, (_, rew) in zip(strategies, checked):
         n = len(strategy._reps)

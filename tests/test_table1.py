@@ -149,6 +149,21 @@ def test_study_is_deterministic_and_independent_of_the_worker_count():
     assert np.all(plane_dl.policy < 0)
 
 
+def test_lockstep_groups_keep_a_scenario_together_and_give_each_job_its_own_bits():
+    jobs = SMALL.jobs()
+    groups = table1.job_groups(jobs, 2)
+    assert sorted(j for g in groups for j in g) == sorted(jobs)
+    assert all(
+        len({key for key, _, _ in g} & {key for key, _, _ in other}) == 0 for g, other in zip(groups, groups[1:])
+    )
+    scenarios = {key: table1.build_scenario(SMALL, key) for key in SMALL.scenarios}
+    lockstep = table1.run_jobs(SMALL, [(scenarios[k], method, m) for k, method, m in groups[0]])
+    for (key, method, m_step), r in zip(groups[0], lockstep):  # the reference: the job learned on its own
+        alone = table1.run_jobs(SMALL, [(scenarios[key], method, m_step)])[0]
+        np.testing.assert_array_equal(r.policy, alone.policy)
+        np.testing.assert_array_equal(r.rollout, alone.rollout)
+
+
 def test_cli_writes_the_table_json_and_plots(tmp_path):
     code = table1.main(
         [

@@ -305,7 +305,7 @@ def run_jobs(config: Config, jobs: Sequence[tuple[Scenario, str, str]]) -> list[
     for k in range(config.updates):
         proposals = [run.strategy.propose_batch(config.rollouts, run.rngs) for run in runs]
         rewards = [run.reward(p.left, p.right, *run.per_rollout) for run, p in zip(runs, proposals)]
-        update_batches(strategies, proposals, rewards)
+        update_batches(strategies, proposals, rewards, kl=False)  # the study reports no KL
         for run, r in zip(runs, rewards):
             run.rollout[k] = r.mean(axis=1)
             run.policy[k + 1] = run.reward(*run.strategy.mean_trajectories_batch(), *run.targets)
@@ -350,15 +350,20 @@ def _drain(messages: mp.Queue[int] | None, bar) -> None:
 
 
 def job_groups(jobs: Sequence[tuple[str, str, str]], n: int) -> list[list[tuple[str, str, str]]]:
-    """``jobs`` in ``min(n, len(jobs))`` contiguous groups of near-equal size, the first ones larger.
+    """``jobs`` in ``min(n, len(jobs))`` groups of near-equal size, the first ones larger, scenario by scenario.
 
-    :meth:`Config.jobs` lists them M-step by M-step, so jobs that share REPS
-    calls in :func:`run_jobs` (the same M-step) tend to share a group.
+    The jobs are ordered by scenario (stably: within a scenario as in ``jobs``)
+    and split into contiguous groups, so a group holds every M-step of its
+    scenarios: the M-steps cost differently per update (``kl_split``'s
+    step-size search against ``weighted_ml``'s one pass), and a group of
+    one M-step's jobs would wait for the other.
     """
-    count = min(n, len(jobs))
-    size, extra = divmod(len(jobs), count)
+    order = list(dict.fromkeys(key for key, _, _ in jobs))
+    ordered = sorted(jobs, key=lambda job: order.index(job[0]))
+    count = min(n, len(ordered))
+    size, extra = divmod(len(ordered), count)
     bounds = np.cumsum([0] + [size + (i < extra) for i in range(count)])
-    return [list(jobs[a:b]) for a, b in zip(bounds[:-1], bounds[1:])]
+    return [list(ordered[a:b]) for a, b in zip(bounds[:-1], bounds[1:])]
 
 
 def run_study(config: Config, workers: int = 2, progress: bool = True, ray: str | None = None) -> StudyResult:
@@ -404,7 +409,8 @@ def run_study(config: Config, workers: int = 2, progress: bool = True, ray: str 
                 else:
                     del pending[f]
             _drain(messages, bar)
-        results = [r for f in futures for r in f.result()]
+        learned = {(r.key, r.method, r.m_step): r for f in futures for r in f.result()}
+        results = [learned[job] for job in jobs]
     bar.n = bar.total
     bar.close()
     return StudyResult(results, scenarios)
