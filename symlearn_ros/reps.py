@@ -290,23 +290,33 @@ def _largest_cov_step(lam: np.ndarray, dim: int, bound: float) -> np.ndarray:
     always feasible. The covariance KL is convex in ``c`` and 0 at ``c = 0``,
     so along a grid the feasible points come first: the first infeasible one
     is found by bisection over the grid indices (5 evaluations per level
-    instead of 32), at the same grid points, evaluated the same way.
+    instead of 32), at the same grid points, evaluated the same way. The
+    logarithms of every evaluation are numpy's (:func:`_cov_kl`'s
+    expressions); the rest of the KL, its test and the bisection's
+    bookkeeping are :func:`~symlearn_ros.reps_kernels.cov_step_bisection`,
+    the same IEEE operations in one compiled call.
     """
     n_runs = lam.shape[0]
     lo, hi = np.zeros(n_runs), np.ones(n_runs)
     frac = np.linspace(0.0, 1.0, ALPHA_GRID)
-    for _ in range(ALPHA_LEVELS):
-        span = hi - lo  # grid point i: lo + span * frac[i]; point 0 (lo) is feasible
-        first, last = np.ones(n_runs, dtype=int), np.full(n_runs, ALPHA_GRID)  # first infeasible index in [first, last]
-        while np.any(first < last):
-            mid = (first + last) // 2
-            bad = _cov_kl(lo + span * frac[np.minimum(mid, ALPHA_GRID - 1)], lam, dim) > bound
-            active = first < last
-            last = np.where(active & bad, mid, last)
-            first = np.where(active & ~bad, mid + 1, first)
-        lo_new = lo + span * frac[first - 1]
-        hi_new = lo + span * frac[np.minimum(first, ALPHA_GRID - 1)]
-        lo, hi = lo_new, np.where(first < ALPHA_GRID, hi_new, lo_new)
+    excess = lam.sum(axis=1) - dim  # tr(L^-1 S L^-T) - d
+    bisection = reps_kernels().cov_step_bisection
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for _ in range(ALPHA_LEVELS):
+            span = hi - lo  # grid point i: lo + span * frac[i]; point 0 (lo) is feasible
+            first, last = np.ones(n_runs, dtype=np.int64), np.full(n_runs, ALPHA_GRID, dtype=np.int64)
+            mid = (first + last) // 2  # first infeasible index in [first, last]; the next one read: mid
+            step = lo + span * frac[np.minimum(mid, ALPHA_GRID - 1)]
+            active = True
+            while active:
+                c = step[:, None]
+                logs = np.sum(np.log((1.0 - c) + c * lam), axis=1)
+                active = bisection(
+                    step, logs, np.log(1.0 - step), excess, dim - lam.shape[1], bound, lo, span, frac, first, last, mid
+                )
+            lo_new = lo + span * frac[first - 1]
+            hi_new = lo + span * frac[np.minimum(first, ALPHA_GRID - 1)]
+            lo, hi = lo_new, np.where(first < ALPHA_GRID, hi_new, lo_new)
     return lo
 
 
@@ -582,9 +592,15 @@ class BatchREPS:
         x = finite_array(x, "samples")
         return update_validated([self], [x], [finite_rewards(rewards, x.shape[:2])])[0]
 
-    def _accept(self, result: BatchREPSUpdate, samples: np.ndarray, rewards: np.ndarray) -> None:
-        """Take the new distributions of ``result`` and keep the last ``reuse`` new samples for the next update."""
-        self.mean, self.cov, self._chol = result.mean, result.cov, None
+    def _accept(
+        self, result: BatchREPSUpdate, samples: np.ndarray, rewards: np.ndarray, chol: np.ndarray | None = None
+    ) -> None:
+        """Take the new distributions of ``result`` and keep the last ``reuse`` new samples for the next update.
+
+        ``chol``: the Cholesky factors of ``result.cov`` if already computed
+        (:func:`update_validated`); None: :meth:`cholesky` computes them when asked.
+        """
+        self.mean, self.cov, self._chol = result.mean, result.cov, chol
         keep = min(self.reuse, samples.shape[1])
         self.buffer_samples = samples[:, samples.shape[1] - keep :].copy()
         self.buffer_rewards = rewards[:, rewards.shape[1] - keep :].copy()
@@ -630,6 +646,19 @@ class BatchREPS:
             raise ValueError("checkpoint REPS buffers have inconsistent shapes")
         new.buffer_samples, new.buffer_rewards = bx, br
         return new
+
+
+def _cholesky_or_none(cov: np.ndarray) -> np.ndarray | None:
+    """Lower Cholesky factors of covariances (B, d, d) in one numpy call, or None if one is not positive definite.
+
+    ``numpy.linalg.cholesky`` factors a stack matrix by matrix, so a run's
+    factor is the bits of :meth:`BatchREPS.cholesky` of its own covariance.
+    None leaves the factorization (and its error) to :meth:`BatchREPS.cholesky`.
+    """
+    try:
+        return np.linalg.cholesky(cov)
+    except np.linalg.LinAlgError:
+        return None
 
 
 def _stacked(arrays: list[np.ndarray]) -> np.ndarray:
@@ -692,7 +721,9 @@ def update_validated(
     and number of samples are updated by one call of :func:`reps_step` or
     :func:`weighted_ml_step` on their runs stacked, the sample weights of
     all groups with the same ``epsilon`` and number of samples by one
-    :func:`solve_temperature`; every step works run by run, so each instance
+    :func:`solve_temperature`, and the Cholesky factors of a group's new
+    covariances (what the next proposal samples with) by one
+    ``numpy.linalg.cholesky``; every step works run by run, so each instance
     gets the result its own update gives, bit for bit, at a fraction of the
     cost of many small calls.
 
@@ -720,6 +751,7 @@ def update_validated(
     pooled, groups = _pool(instances, samples, rewards)
     weights = _shared_weights(instances, [r for _, r in pooled], groups)
     results: list[BatchREPSUpdate] = [None] * len(pooled)  # type: ignore[list-item]
+    factors: list[np.ndarray | None] = [None] * len(pooled)
     for key, members in groups.items():
         m_step, epsilon, cov_share, _ = key
         group = [instances[i] for i in members]
@@ -731,12 +763,14 @@ def update_validated(
             result = weighted_ml_step(mean, cov, chol, all_x, all_r, epsilon, floor, weights[key], kl)
         else:
             result = reps_step(mean, cov, chol, all_x, all_r, epsilon, cov_share, weights[key])
+        new_chol = _cholesky_or_none(result.cov)
         start = 0
         for i, g in zip(members, group):
-            results[i] = result.rows(slice(start, start + g.n_runs))
+            rows = slice(start, start + g.n_runs)
+            results[i], factors[i] = result.rows(rows), None if new_chol is None else new_chol[rows]
             start += g.n_runs
-    for reps, x, r, result in zip(instances, samples, rewards, results):
-        reps._accept(result, x, r)
+    for reps, x, r, result, chol in zip(instances, samples, rewards, results, factors):
+        reps._accept(result, x, r, chol)
     return results
 
 

@@ -5,6 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from symlearn_ros import reps as reps_module
 from symlearn_ros import reps_kernels
 from symlearn_ros.gaussian import kl_gaussian
 from symlearn_ros.reps import REPS, BatchREPS, reps_step, solve_temperature, update_validated
@@ -272,3 +273,50 @@ def test_grouped_updates_with_shared_weights_are_each_instance_alone_bit_for_bit
             np.testing.assert_array_equal(res.cov, own.cov)
             np.testing.assert_array_equal(res.eta, own.eta)
             assert np.all(np.isnan(res.kl)) if m_step == "weighted_ml" else np.array_equal(res.kl, own.kl)
+
+
+def test_grouped_updates_leave_each_instance_the_cholesky_factors_of_its_own_covariance_bit_for_bit():
+    rng = np.random.default_rng(12)
+    instances, x, r = [], [], []
+    for m_step, runs, d in GROUPED:
+        draws = [_random_problem(rng, d, 12) for _ in range(runs)]
+        mean, cov, samples, rewards = (np.stack([q[k] for q in draws]) for k in range(4))
+        instances.append(BatchREPS(0.7, mean, cov, reuse=4, m_step=m_step, min_variance=1e-3))
+        x.append(samples)
+        r.append(rewards)
+    update_validated(instances, x, r)
+    for reps in instances:
+        cached = reps.cholesky()  # computed for the whole group in update_validated
+        reps._chol = None
+        np.testing.assert_array_equal(cached, reps.cholesky())
+    not_positive_definite = np.stack([np.eye(3), -np.eye(3)])
+    assert reps_module._cholesky_or_none(not_positive_definite) is None  # left to BatchREPS.cholesky's error
+
+
+def _numpy_cov_step(lam: np.ndarray, dim: int, bound: float) -> np.ndarray:
+    """The covariance step search as plain numpy (the reference of the compiled bisection)."""
+    grid, n_runs = reps_module.ALPHA_GRID, lam.shape[0]
+    lo, hi = np.zeros(n_runs), np.ones(n_runs)
+    frac = np.linspace(0.0, 1.0, grid)
+    for _ in range(reps_module.ALPHA_LEVELS):
+        span = hi - lo
+        first, last = np.ones(n_runs, dtype=int), np.full(n_runs, grid)
+        while np.any(first < last):
+            mid = (first + last) // 2
+            bad = reps_module._cov_kl(lo + span * frac[np.minimum(mid, grid - 1)], lam, dim) > bound
+            active = first < last
+            last = np.where(active & bad, mid, last)
+            first = np.where(active & ~bad, mid + 1, first)
+        lo_new, hi_new = lo + span * frac[first - 1], lo + span * frac[np.minimum(first, grid - 1)]
+        lo, hi = lo_new, np.where(first < grid, hi_new, lo_new)
+    return lo
+
+
+def test_compiled_covariance_step_search_is_the_numpy_search_bit_for_bit():
+    rng = np.random.default_rng(21)
+    for _ in range(200):
+        runs, rank = rng.integers(1, 120), rng.integers(1, 25)
+        dim = rank + rng.integers(0, 15)
+        lam = rng.exponential(rng.uniform(0.01, 20), size=(runs, rank)) * (rng.random((runs, rank)) > 0.1)
+        bound = rng.uniform(1e-3, 0.5)
+        np.testing.assert_array_equal(reps_module._largest_cov_step(lam, dim, bound), _numpy_cov_step(lam, dim, bound))

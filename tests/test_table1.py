@@ -18,6 +18,7 @@ from symlearn_ros.experiments.path_tasks import (
     perturb_surface,
     project_onto,
 )
+from symlearn_ros.experiments.study import seeded_rng
 from symlearn_ros.surfaces import ComposedSymmetry, Cylinder, Plane, Sphere
 
 
@@ -283,3 +284,15 @@ def test_paper_claims_restate_each_claim_with_its_p_values():
     )
     assert by[("sphere_known vs sphere_unknown", "SL (known) > RSL (unknown)", (10, 50, 100))] == "yes"
     assert all(len(r["p"]) == len(r["at"]) and all(0.0 <= p <= 1.0 for p in r["p"]) for r in rows)
+
+
+def test_a_job_draws_its_exploration_noise_in_chunks_as_one_draw_per_update():
+    config = replace(SMALL, updates=table1.DRAW_CHUNK + 3)  # a full chunk and a partial one
+    scenario = table1.build_scenario(config, "valve_unknown")
+    run = table1._JobRun(config, scenario, "RSL", "kl_split")
+    reference = [seeded_rng(config.seed, table1.LEARN_STREAM, 7, 2, i) for i in range(config.seeds)]
+    for k in range(config.updates):
+        z = run.normals(k)
+        assert z.flags.c_contiguous
+        np.testing.assert_array_equal(z, np.stack([g.standard_normal(z.shape[1:]) for g in reference]))
+    assert all(g.bit_generator.state == h.bit_generator.state for g, h in zip(run.rngs, reference))
