@@ -132,7 +132,15 @@ class RosRolloutBackend:
         self.reward_client = node.create_client(EvaluateRollout, self.names["evaluate"], callback_group=group)
 
     def reset(self, task: str, seed: int) -> float:
-        """Reset the sim to the task's initial state; return the sim time of its first state [s]."""
+        """Reset the sim to the task's initial state; return the sim time of its first state [s].
+
+        Both executors' action servers are waited for first: the rollout's start is counted from the reset, and
+        a goal that waited for its server's discovery after it (a learner's first rollout) came up to 6.5 sim-s
+        late in lockstep, and was tried again with another approach time, which moves its reward.
+        """
+        for arm, client in self.executors.items():
+            if not client.wait_for_server(timeout_sec=self.timeout):
+                raise RolloutFailed(f"{self.names[arm]} is not available")
         reset = self._call(self.reset_client, ResetSim.Request(task=task, seed=seed), self.names["reset"])
         if not reset.success:
             raise RolloutFailed(f"reset refused: {reset.message}")
