@@ -118,9 +118,10 @@ def cmd_up(args: argparse.Namespace) -> int:
         reach = "localhost only" if args.discovery == "localhost" else "subnet discovery"
         reach += f", peers {', '.join(args.peer)}" if args.peer else ""
         joined = ", joining the system running there" if args.join else ""
+        robots = "1 robot" if args.robots == 1 else f"{args.robots} robots"
         print(
-            f"symlearn: {len(system.nodes)} nodes of {args.robots} robot(s) up on ROS_DOMAIN_ID={domain} ({reach}"
-            f"{joined}); logs in {log_dir}"
+            f"symlearn: {len(system.nodes)} nodes up on ROS_DOMAIN_ID={domain} ({reach}{joined}); {robots}; "
+            f"logs in {log_dir}"
         )
         print(f"  session file {session or 'none (joined)'}; in another shell: export ROS_DOMAIN_ID={domain}")
         if removed:

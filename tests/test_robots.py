@@ -310,7 +310,7 @@ def test_symlearn_up_with_two_robots_starts_and_stops_every_node(tmp_path):
 
         wait_for(ready, 240, "every node of two robots to be ready", 0.5)
         pids = up.pids()
-        assert "2 robot(s) up" in up.output()
+        assert re.search(r"12 nodes up on ROS_DOMAIN_ID=\d+ \(localhost only\); 2 robots;", up.output()), up.output()
         assert json.loads((tmp_path / "data" / "session.json").read_text())["robots"] == ["robot0", "robot1"]
     finally:
         up.close()
