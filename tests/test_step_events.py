@@ -36,6 +36,9 @@ def test_a_carrying_rollout_grasps_at_its_start_and_releases_at_its_last_point(t
             wait_for(lambda a=arm: client.node.count_publishers(f"/{a}_effort_controller/commands"), 60, arm)
         t0 = client.sim_time()  # then past a start-up hold (an executor that matched after the first state went out)
         wait_for(lambda: client.sim_time() > t0 + 0.5, 60, "the lockstep to run with both executors")
+        # Discovered before the reset, as the learner does (753483a): a goal that waited for the server's
+        # discovery after it came 10.1 sim-s after the reset in a clean-clone CI run at load 7-12.
+        client.wait_for_action_server(ExecuteRollout, "/left/arm_executor/execute_rollout", 60)
         reset = client.call(ResetSim, "/sim_bridge/reset", ResetSim.Request(task="towel_fold", seed=3), 60)
         assert reset.success, reset.message
         goal = ExecuteRollout.Goal()
