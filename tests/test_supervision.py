@@ -7,7 +7,8 @@
    escalates from SIGINT to SIGTERM once the SIGINT timeout has passed;
 2. without ROS: a process asks for the parent-death signal only when a
    launcher started it (a node started by hand is unaffected), and one whose
-   launcher is already gone does not start; stale Fast DDS shared-memory
+   launcher is already gone does not start, and a study's worker ends with
+   the study; stale Fast DDS shared-memory
    files are removed, those a live process uses or that are new are kept;
 3. ``symlearn up`` ended by SIGTERM, SIGHUP or SIGKILL leaves no node process
    10 s later;
@@ -197,21 +198,50 @@ def test_a_node_dies_with_its_launcher_but_one_started_by_hand_does_not(started_
         child = int(parent.stdout.readline())
         parent.kill()
         parent.wait()
-
-        def alive() -> bool:
-            stat = Path(f"/proc/{child}/stat")
-            return stat.is_file() and stat.read_text().rsplit(")", 1)[1].split()[0] != "Z"
-
         if started_by == "launcher":
-            wait_for(lambda: not alive(), 10, "the child to end with its launcher")
+            wait_for(lambda: not _alive(child), 10, "the child to end with its launcher")
         else:
             time.sleep(1.0)
-            assert alive(), "a process started by hand must not die with its parent"
+            assert _alive(child), "a process started by hand must not die with its parent"
     finally:
         parent.kill()
         parent.wait()
         if child is not None and Path(f"/proc/{child}").exists():
             os.kill(child, signal.SIGKILL)
+
+
+STUDY = """
+import os, sys, time
+from symlearn_ros.experiments.study import job_pool
+with job_pool(1) as pool:
+    print(pool.submit(os.getpid).result(), flush=True)
+    pool.submit(time.sleep, 120)
+    time.sleep(120)
+"""
+
+
+def test_a_study_worker_busy_with_a_job_ends_when_the_study_is_killed():
+    study = subprocess.Popen([sys.executable, "-c", STUDY], env=ENV, stdout=subprocess.PIPE, text=True)
+    worker = None
+    try:
+        worker = int(study.stdout.readline())
+        study.kill()
+        study.wait()
+        wait_for(lambda: not _alive(worker), 10, "the study's worker to end with the study")
+    finally:
+        study.kill()
+        study.wait()
+        if worker is not None and _alive(worker):
+            os.kill(worker, signal.SIGKILL)
+
+
+def _alive(pid: int) -> bool:
+    """The process runs (exists and is not a zombie)."""
+    stat = Path(f"/proc/{pid}/stat")
+    try:
+        return stat.read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
 
 
 def test_a_node_whose_launcher_is_already_gone_does_not_start():

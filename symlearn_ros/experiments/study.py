@@ -45,6 +45,7 @@ from typing import TYPE_CHECKING, Any, Generic, TypeVar
 import numpy as np
 
 from symlearn_ros.estimation import Refinement, estimate_surface, refine_estimate
+from symlearn_ros.parent_death import end_with_parent
 from symlearn_ros.promp import ProMP
 from symlearn_ros.reps import M_STEPS, check_cov_share, check_epsilon, check_m_step
 from symlearn_ros.surfaces import Surface
@@ -268,6 +269,13 @@ class JobPool:
     workers: int
 
 
+def _start_worker(parent: int, initializer: Callable[..., object] | None, initargs: tuple[Any, ...]) -> None:
+    """A pool worker's set-up: it ends with the study process (a study killed by SIGKILL leaves no worker behind)."""
+    end_with_parent(parent, "the study process")
+    if initializer is not None:
+        initializer(*initargs)
+
+
 @contextmanager
 def job_pool(
     workers: int,
@@ -287,7 +295,10 @@ def job_pool(
         (:func:`~symlearn_ros.experiments.ray_jobs.ray_pool`; Ray is imported
         only then). The results are the same bits.
     initializer, initargs
-        Run once in every worker process before its first job.
+        Run once in every worker process before its first job. A worker ends with this process, however
+        it ends (:func:`~symlearn_ros.parent_death.end_with_parent`): submit its jobs from a thread that lives as
+        long as the pool, since a worker is started by the thread that submits and the kernel's signal
+        follows that thread.
 
     Yields
     ------
@@ -307,7 +318,12 @@ def job_pool(
     n = positive_int(workers, "workers")
     with (
         one_blas_thread(),
-        ProcessPoolExecutor(n, mp_context=mp.get_context("spawn"), initializer=initializer, initargs=initargs) as pool,
+        ProcessPoolExecutor(
+            n,
+            mp_context=mp.get_context("spawn"),
+            initializer=_start_worker,
+            initargs=(os.getpid(), initializer, initargs),
+        ) as pool,
     ):
         yield JobPool(pool.submit, n)
 

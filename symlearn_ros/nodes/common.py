@@ -10,7 +10,6 @@ started by the launcher also ends when the launcher dies.
 
 from __future__ import annotations
 
-import ctypes
 import gc
 import os
 import signal
@@ -35,6 +34,7 @@ from rclpy.subscription import Subscription
 from rclpy.task import Future
 
 from symlearn_ros.launcher import LAUNCHER_PID_ENV
+from symlearn_ros.parent_death import end_with_parent
 
 #: Control path publishers (joint states, effort commands): reliable, as ros2_control's
 #: joint_state_broadcaster and forward command controllers expect, with a small queue.
@@ -56,8 +56,6 @@ LATCHED_QOS = QoSProfile(
 #: ask seconds later (a loaded machine, a video being written); with the 2 newest frames only, frames were
 #: lost meanwhile and a later frame, with other depth noise, was scored (issue 14).
 IMAGE_QOS = QoSProfile(depth=25, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
-#: ``prctl`` option that asks the kernel for a signal when the parent dies (linux/prctl.h).
-PR_SET_PDEATHSIG = 1
 #: Seconds a node has, after SIGTERM, to shut down cleanly before it exits regardless.
 SHUTDOWN_GRACE = 5.0
 #: Longest wait [s] of the main thread in the executor. Python runs a signal handler (SIGTERM's) only when the
@@ -209,11 +207,7 @@ def die_with_launcher() -> None:
     launcher = os.environ.pop(LAUNCHER_PID_ENV, None)
     if launcher is None:
         return
-    libc = ctypes.CDLL(None, use_errno=True)
-    if libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0) != 0:
-        raise OSError(ctypes.get_errno(), "prctl(PR_SET_PDEATHSIG) failed")
-    if os.getppid() != int(launcher):
-        raise SystemExit(f"the launcher (pid {launcher}) is gone: not starting")
+    end_with_parent(int(launcher), "the launcher")
 
 
 _TERMINATING = threading.Event()
