@@ -16,6 +16,11 @@ again), a start too soon is tried with twice the approach time, a busy
 executor is waited out first, anything else (a time-out, a lost joint state,
 a reward service that does not answer) is tried once more. A rollout that
 still fails has no score; the run gives it the iteration's lowest reward.
+
+With other robots to take its rollouts (``hand_over``), a robot that is down (:meth:`DualArmRollouts.is_up`:
+its clock silent for :data:`DOWN_AFTER` wall seconds, or an executor's action server gone) is not waited
+for: a rollout it cannot run, or that fails while it is down, raises :class:`RobotDown` instead of being
+tried again on it, and :mod:`symlearn_ros.rollout_dispatch` hands it to another robot.
 """
 
 from __future__ import annotations
@@ -34,6 +39,11 @@ from symlearn_ros.sim_clock import SimClock
 
 #: Why a rollout cannot start while the robot's clock is silent.
 NO_CLOCK = "no /clock: is sim_bridge running?"
+#: Wall seconds without a tick of its clock after which a robot counts as down (a reset or a loaded machine
+#: pauses the lockstep clock for well under this, the idle pace ticks it; under the executors' state_timeout, 5 s).
+DOWN_AFTER = 3.0
+#: Why a rollout is handed over.
+DOWN = "the robot is down"
 
 
 class Failure(IntEnum):
@@ -60,6 +70,11 @@ class RolloutFailed(RuntimeError):
     def __init__(self, message: str, failure: Failure = Failure.TRANSIENT) -> None:
         super().__init__(message)
         self.failure = failure
+
+
+class RobotDown(RolloutFailed):
+    """The robot is down (:meth:`DualArmRollouts.is_up`): the rollout did not fail on its own account, and
+    another robot may run it."""
 
 
 class Log(Protocol):
@@ -182,6 +197,9 @@ class RolloutBackend(Protocol):
     def evaluate(self, task: str, left: ArmResult, right: ArmResult) -> Score:
         """Score an executed rollout from both arms' results."""
 
+    def servers_ready(self) -> bool:
+        """Whether both executors' action servers are there (discovered, not gone)."""
+
 
 @dataclass(frozen=True)
 class RolloutSettings:
@@ -212,24 +230,57 @@ class DualArmRollouts:
     stop : threading.Event
         Set when the run is to stop: a wait for a silent clock gives up (notify ``clock`` after setting it).
     log : Log
+    hand_over : bool
+        Other robots can take this one's rollouts: while it is down, raise :class:`RobotDown` rather than
+        wait for it (notify ``clock`` when :meth:`is_up` changes: a dead sim does not tick).
     """
 
     def __init__(
-        self, backend: RolloutBackend, clock: SimClock, settings: RolloutSettings, stop: threading.Event, log: Log
+        self,
+        backend: RolloutBackend,
+        clock: SimClock,
+        settings: RolloutSettings,
+        stop: threading.Event,
+        log: Log,
+        hand_over: bool = False,
     ) -> None:
         self.backend = backend
         self.clock = clock
         self.settings = settings
         self.stop = stop
         self.log = log
+        self.hand_over = hand_over
+
+    def is_up(self) -> bool:
+        """Whether the robot is up: its clock ticked in the last :data:`DOWN_AFTER` wall seconds and both
+        executors' action servers are there."""
+        return self.clock.silent_for() <= DOWN_AFTER and self.backend.servers_ready()
+
+    def wake(self) -> None:
+        """Have the waits on the robot check again (its :meth:`is_up` or the stop request changed)."""
+        self.clock.notify()
+
+    def _gone(self) -> bool:
+        """Whether the rollout is to be handed over: the robot is down and another one can take it."""
+        return self.hand_over and not self.is_up()
 
     def score(self, request: RolloutRequest) -> Score | None:
-        """The score of a rollout, trying twice by the failure kinds; None if it could not be scored."""
+        """The score of a rollout, trying twice by the failure kinds; None if it could not be scored.
+
+        Raises
+        ------
+        RobotDown
+            With ``hand_over``, when the rollout could not run or failed because the robot is down.
+        """
         approach = self.settings.approach_time_after_reset if request.reset_scene else self.settings.approach_time
         for attempt in (1, 2):
             try:
                 return self.attempt(request, approach)
             except RolloutFailed as exc:
+                if isinstance(exc, RobotDown):
+                    raise
+                if self._gone():
+                    raise RobotDown(f"{DOWN}: {exc}") from exc
                 self.log.warning(f"rollout {request.rollout_id} attempt {attempt} failed: {exc}")
                 if exc.failure == Failure.PATH:
                     return None
@@ -295,7 +346,10 @@ class DualArmRollouts:
         def fresh() -> bool:
             return self.clock.silent_for() <= 1.0
 
-        self.clock.wait(lambda: fresh() or self.stop.is_set(), self.settings.rollout_timeout, alarm=-math.inf)
+        timeout = self.settings.rollout_timeout
+        self.clock.wait(lambda: fresh() or self.stop.is_set() or self._gone(), timeout, alarm=-math.inf)
+        if self._gone():
+            raise RobotDown(DOWN)
         if not fresh():
             raise RolloutFailed(NO_CLOCK)
 
@@ -305,7 +359,10 @@ class DualArmRollouts:
         if now is None:
             raise RolloutFailed(NO_CLOCK)
         target = now + seconds
-        if not self.clock.wait(lambda: self.clock.now >= target, timeout, alarm=target):
+        advanced = self.clock.wait(lambda: self.clock.now >= target or self._gone(), timeout, alarm=target)
+        if self._gone():
+            raise RobotDown(DOWN)
+        if not advanced:
             raise RolloutFailed(f"the sim clock did not advance by {seconds} s within {timeout} s")
 
     def _wait_accepted(self, goals: dict[str, GoalInFlight]) -> None:
@@ -331,10 +388,14 @@ class DualArmRollouts:
             return all(f.done() for f in results.values())
 
         timeout = self.settings.rollout_timeout
-        self.clock.wait(lambda: _first_failure(results) is not None or all_in() or past_due(), timeout, alarm=due)
+        self.clock.wait(
+            lambda: _first_failure(results) is not None or all_in() or past_due() or self._gone(), timeout, alarm=due
+        )
         failure = _first_failure(results)
         if failure is not None:
             raise failure
+        if not all_in() and self._gone():
+            raise RobotDown("the robot went down during the rollout")
         if not all_in():
             reason = (
                 f"no result {self.settings.result_grace:.1f} s (sim time) after the rollout's end"

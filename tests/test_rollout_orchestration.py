@@ -74,6 +74,7 @@ class FakeRobot:
         self.reset_times: list[float] = []
         self.evaluated = 0
         self._running = ticking
+        self.servers = True  # the executors' action servers are there
         self._ticker = threading.Thread(target=self._tick, daemon=True)
         self._ticker.start()
 
@@ -120,6 +121,9 @@ class FakeRobot:
         elif isinstance(outcome, tuple):
             result.set_result(ArmResult(False, outcome[1], outcome[0]))
         return GoalInFlight(accepted, result, cancel)
+
+    def servers_ready(self) -> bool:
+        return self.servers
 
     def evaluate(self, task: str, left: ArmResult, right: ArmResult) -> Score:
         assert left.data.arm == "left" and right.data.arm == "right" and left.data.rollout_id == right.data.rollout_id

@@ -18,7 +18,10 @@ current run after its current rollouts (resume it later with its run id);
 resumes a run from its last checkpoint (``resume_run_id``). With several robots (``robots``: their
 namespaces) an update's rollouts run on whichever robot is free (:mod:`symlearn_ros.rollout_dispatch`), each
 robot's names under its namespace, and the node's clock follows robot0's; ``reset_every_rollout`` resets the
-sim before every rollout, so that a result does not depend on which robot ran the rollout.
+sim before every rollout, so that a result does not depend on which robot ran the rollout. A robot that is
+down (its ``/clock`` silent, or an executor's action server gone; looked at every second) takes no rollout,
+the rollout it was running goes to another robot, and the log says so; it takes rollouts again once it is
+back. The only robot is waited for instead (the supervisor respawns its nodes).
 
 The node is an adapter: the run's course is :mod:`symlearn_ros.run_loop`, a
 rollout's course and its retry policy :mod:`symlearn_ros.rollout_orchestration`
@@ -48,7 +51,7 @@ from symlearn_ros.nodes.rollout_backend import RosRolloutBackend
 from symlearn_ros.nodes.rt_loop import ClockFollower
 from symlearn_ros.robot.model import COMMAND_MARGIN, DualArmModel, find_robot_dir
 from symlearn_ros.robot_names import robot_name
-from symlearn_ros.rollout_dispatch import RolloutDispatcher
+from symlearn_ros.rollout_dispatch import WATCH_PERIOD, RolloutDispatcher
 from symlearn_ros.rollout_orchestration import DualArmRollouts, RolloutSettings
 from symlearn_ros.run import (
     LearningRun,
@@ -159,17 +162,25 @@ class RobotLink:
         The run's stop request.
     group : rclpy.callback_groups.CallbackGroup
         Callback group of the clients.
+    hand_over : bool
+        Other robots take this one's rollouts while it is down (``DualArmRollouts``' ``hand_over``).
     """
 
     def __init__(
-        self, node: Node, robot: str, settings: RolloutSettings, stop: threading.Event, group: CallbackGroup
+        self,
+        node: Node,
+        robot: str,
+        settings: RolloutSettings,
+        stop: threading.Event,
+        group: CallbackGroup,
+        hand_over: bool = False,
     ) -> None:
         self.clock = SimClock()
         # Not on the executor: see ClockFollower.
         role = f"clock_{robot}" if robot else "clock"
         self.follower = ClockFollower(node, self.clock.tick, role, topic=robot_name(robot, "/clock"))
         backend = RosRolloutBackend(node, settings.service_timeout, group, robot)
-        self.rollouts = DualArmRollouts(backend, self.clock, settings, stop, node.get_logger())
+        self.rollouts = DualArmRollouts(backend, self.clock, settings, stop, node.get_logger(), hand_over)
 
 
 class Learner(Node):
@@ -190,12 +201,22 @@ class Learner(Node):
         self.pub_progress = self.create_publisher(LearningProgress, "~/progress", LATCHED_QOS)
         self.pub_markers = self.create_publisher(MarkerArray, "~/markers", LATCHED_QOS)
         settings = self._rollout_settings()
-        self.robots = [RobotLink(self, robot, settings, self.stop_requested, group) for robot in self.p["robots"]]
-        dispatcher = RolloutDispatcher(
+        several = len(self.p["robots"]) > 1
+        self.robots = [
+            RobotLink(self, robot, settings, self.stop_requested, group, several) for robot in self.p["robots"]
+        ]
+        self.dispatcher = RolloutDispatcher(
             [r.rollouts for r in self.robots], self.stop_requested, self.get_logger(), list(self.p["robots"])
         )
+        if several:  # steady time: a robot's /clock may be the one that stopped
+            self._watch_timer = self.create_timer(
+                WATCH_PERIOD,
+                self.dispatcher.watch,
+                callback_group=group,
+                clock=Clock(clock_type=ClockType.STEADY_TIME),
+            )
         self.loop = RunLoop(
-            dispatcher,
+            self.dispatcher,
             self,
             self.demos,
             self.data_dir / "rollouts",
@@ -301,8 +322,7 @@ class Learner(Node):
             response.success, response.message = False, "no run in progress"
             return response
         self.stop_requested.set()
-        for robot in self.robots:
-            robot.clock.notify()  # a wait for the robot gives up now
+        self.dispatcher.wake()  # a wait for a robot gives up now
         response.success = True
         response.message = f"stopping run {self.current.run_id} after its current rollout; resume it with its run id"
         return response

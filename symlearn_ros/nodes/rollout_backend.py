@@ -165,6 +165,10 @@ class RosRolloutBackend:
             dict(zip(reward.metric_names, reward.metric_values)),
         )
 
+    def servers_ready(self) -> bool:
+        """Whether both executors' action servers are in the ROS graph (rclpy's ``server_is_ready``)."""
+        return all(client.server_is_ready() for client in self.executors.values())
+
     def _call(self, client, request, what: str):
         if not client.wait_for_service(timeout_sec=self.timeout):
             raise RolloutFailed(f"{what} is not available")
