@@ -2,18 +2,20 @@
 #
 # `ros2 launch symlearn_ros symlearn.launch.py` and `symlearn up` hand this file to every node
 # (--params-file). Each node reads its parameters at start-up, so they are read-only while it runs
-# (`ros2 param set` is refused), except demo_recorder's `task`. Numbers carry their accepted ranges:
-# `ros2 param describe /sim_bridge control_rate`, or `python -m symlearn_ros.nodes.<module> --help`.
+# (`ros2 param set` is refused), except demo_recorder's `task` and `robot`. Numbers carry their accepted
+# ranges: `ros2 param describe /sim_bridge control_rate`, or `python -m symlearn_ros.nodes.<module> --help`.
 #
-# The keys under /** are those a session sets: the launch arguments use_sim_time, mode and data_dir,
-# and symlearn up's --data-dir, --realtime and --no-respawn. They must stay under /**: a launch file
-# passes its values under /**, and rcl lets a key in a node's own section win over /**.
+# The keys under /** are those a session sets: the launch arguments use_sim_time, mode, data_dir and
+# robots, and symlearn up's --data-dir, --realtime, --no-respawn and --robots. They must stay under /**: a
+# launch file passes its values under /**, and rcl lets a key in a node's own section win over /**.
 /**:
   ros__parameters:
     use_sim_time: true            # every node's clock follows /clock, which sim_bridge publishes
     data_dir: symlearn_data       # demonstrations, runs and rollout images
     mode: lockstep                # sim_bridge: lockstep (deterministic) or realtime
     resume_interrupted: false     # learner: resume the last interrupted run at start (when nodes are respawned)
+    robots: [""]                  # learner, demo_recorder: robot namespaces (--robots N: robot0 ... robotN-1); "": the only robot
+    reset_every_rollout: false    # learner: reset the sim before every rollout, path tasks too (set for more than one robot)
 
 sim_bridge:
   ros__parameters:
@@ -66,6 +68,7 @@ right/arm_executor:
 demo_recorder:
   ros__parameters:
     task: ""                      # set before each recording (symlearn demo record does)
+    robot: ""                     # the robot of the next recording, one of robots ("": the first; demo record --robot K)
     sample_rate: 100.0            # [Hz, sim] of the saved arrays
     min_samples: 20
     robot_dir: ""
@@ -88,5 +91,3 @@ learner:
     result_grace: 5.0             # [s, sim]
     retry_pause: 2.0              # [s, wall]
     robot_dir: ""
-    robots: [""]                  # robot namespaces (symlearn up --robots N: robot0 ... robotN-1); "": the only robot
-    reset_every_rollout: false    # reset the sim before every rollout, path tasks too (set for more than one robot)

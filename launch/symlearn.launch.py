@@ -1,30 +1,70 @@
 """Launch the symlearn_ros node system, as ``symlearn up`` starts it.
 
     ros2 launch symlearn_ros symlearn.launch.py [use_sim_time:=true] [mode:=lockstep|realtime]
-        [data_dir:=symlearn_data] [params_file:=<share>/config/symlearn.yaml]
+        [data_dir:=symlearn_data] [params_file:=<share>/config/symlearn.yaml] [robots:=1] [nodes:=LIST]
 
 The simulated robot (sim_bridge, with its camera node sim_camera), the
 robot's TF (robot_state_publisher), one arm
 executor per arm in the namespaces ``left`` and ``right``, the demo recorder,
 the reward evaluator and the learner, each with the params file; the launch
 arguments go to every node under ``/**``, so they override the params file's
-``/**`` keys (its node sections hold everything else). A node that exits is
-restarted, and the learner then resumes the run it was on, as under
-``symlearn up``. Nodes are not renamed: ``sim_bridge``'s process holds more
-than one node, and a name given here would rename them all.
+``/**`` keys (its node sections hold everything else). ``robots:=N`` starts N
+robots, robot K's nodes under ``/robotK`` with its remapping rules, and ``nodes:=``
+a selection, both as ``symlearn up --robots N --nodes LIST`` does: the nodes,
+namespaces, remapping rules and robot parameters come from the launcher's own
+table (:func:`symlearn_ros.launcher.node_specs`, :func:`~symlearn_ros.launcher.select_nodes`,
+:func:`~symlearn_ros.launcher.shared_params`, :func:`~symlearn_ros.launcher.session_params`).
+A node that exits is restarted, and the learner then resumes the run it was on,
+as under ``symlearn up``. Nodes are not renamed: ``sim_bridge``'s process holds
+more than one node, and a name given here would rename them all.
 """
 
-from launch.actions import DeclareLaunchArgument
+from pathlib import Path
+
+import yaml
+from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
 from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
 from launch_ros.substitutions import FindPackageShare
 
 from launch import LaunchDescription
+from symlearn_ros.launcher import node_specs, select_nodes, session_params, shared_params
 
 PACKAGE = "symlearn_ros"
 #: Seconds before a node that exited is started again.
 RESPAWN_DELAY = 2.0
+
+
+def launch_nodes(context) -> list[Node]:
+    """The nodes of the system the launch arguments in ``context`` name (robots, selection, parameters)."""
+    robots = int(LaunchConfiguration("robots").perform(context))
+    wanted = [name for name in LaunchConfiguration("nodes").perform(context).split(",") if name.strip()]
+    params_file = LaunchConfiguration("params_file").perform(context)
+    specs = node_specs(robots)
+    specs = select_nodes(specs, [name.strip() for name in wanted]) if wanted else specs
+    own = session_params(specs, shared_params(robots), yaml.safe_load(Path(params_file).read_text()))
+    session = {
+        "use_sim_time": ParameterValue(LaunchConfiguration("use_sim_time"), value_type=bool),
+        "data_dir": ParameterValue(LaunchConfiguration("data_dir"), value_type=str),
+    }
+    by_kind = {
+        "sim_bridge": {"mode": ParameterValue(LaunchConfiguration("mode"), value_type=str)},
+        "learner": {"resume_interrupted": True},
+    }
+    return [
+        Node(
+            package=PACKAGE,
+            executable=spec.executable,
+            namespace=spec.namespace or None,
+            remappings=[tuple(rule.split(":=", 1)) for rule in spec.remaps],
+            parameters=[params_file, {**own[spec.fqn]["ros__parameters"], **session, **by_kind.get(spec.kind, {})}],
+            output="screen",
+            respawn=True,
+            respawn_delay=RESPAWN_DELAY,
+        )
+        for spec in specs
+    ]
 
 
 def generate_launch_description() -> LaunchDescription:
@@ -50,30 +90,14 @@ def generate_launch_description() -> LaunchDescription:
             default_value=PathJoinSubstitution([FindPackageShare(PACKAGE), "config", "symlearn.yaml"]),
             description="every node's parameters",
         ),
+        DeclareLaunchArgument(
+            "robots", default_value="1", description="simulated robots, robot K's nodes under /robotK (N > 1)"
+        ),
+        DeclareLaunchArgument(
+            "nodes",
+            default_value="",
+            description="start only these nodes (comma-separated labels, kinds such as sim_bridge, robot namespaces "
+            "such as robot1, or the groups shared and robots; default: all), as symlearn up --nodes",
+        ),
     ]
-    session = {
-        "use_sim_time": ParameterValue(LaunchConfiguration("use_sim_time"), value_type=bool),
-        "data_dir": ParameterValue(LaunchConfiguration("data_dir"), value_type=str),
-    }
-
-    def node(executable: str, namespace: str | None = None, **params: object) -> Node:
-        return Node(
-            package=PACKAGE,
-            executable=executable,
-            namespace=namespace,
-            parameters=[LaunchConfiguration("params_file"), {**session, **params}],
-            output="screen",
-            respawn=True,
-            respawn_delay=RESPAWN_DELAY,
-        )
-
-    nodes = [
-        node("sim_bridge", mode=ParameterValue(LaunchConfiguration("mode"), value_type=str)),
-        node("robot_state_publisher"),
-        node("arm_executor", "left"),
-        node("arm_executor", "right"),
-        node("demo_recorder"),
-        node("reward_evaluator"),
-        node("learner", resume_interrupted=True),
-    ]
-    return LaunchDescription([*arguments, *nodes])
+    return LaunchDescription([*arguments, OpaqueFunction(function=launch_nodes)])

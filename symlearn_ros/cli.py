@@ -5,7 +5,7 @@ Subcommands::
     symlearn main [--quick] [--robots N]  README's main job (the towel scenario end to end)
     symlearn up [--domain-id N] [--log-dir DIR] [--realtime] [--robots N] [--no-respawn]
                 [--nodes LIST] [--join] [--discovery {localhost,subnet}] [--peer HOST ...]
-    symlearn demo record --task TASK --count K [--seed S]
+    symlearn demo record --task TASK --count K [--seed S] [--robot K]
     symlearn demo list [--task TASK]
     symlearn demo delete NAME
     symlearn demo import BAG --task TASK [--params FILE]
@@ -160,6 +160,12 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--task", required=True, choices=TASKS)
     d.add_argument("--count", type=int, required=True, help="number of demonstrations (>= 2 for learning)")
     d.add_argument("--seed", type=int, default=0, help="seed of the first demonstration (then seed+1, ...)")
+    d.add_argument(
+        "--robot",
+        type=int,
+        default=0,
+        help="the robot that demonstrates and is recorded, 0 to N-1 of symlearn up --robots N (default 0)",
+    )
     _add_session_options(d)
     d.set_defaults(module="symlearn_ros.client", func_name="cmd_demo_record")
     d = dsub.add_parser("list", help="list recorded demonstrations")

@@ -152,8 +152,8 @@ def cmd_up(args: argparse.Namespace) -> int:
 def record_demos(
     client, task: str, count: int, seed: int, timeout: float = 120.0, log=print, robot: str = ""
 ) -> list[str]:
-    """Reset, record and demonstrate ``count`` times on the robot in namespace ``robot`` (the one the recorder
-    records: robot0 of several); returns the saved demo messages.
+    """Reset, record and demonstrate ``count`` times on the robot in namespace ``robot`` ("": the only one),
+    which the recorder records; returns the saved demo messages.
 
     Raises
     ------
@@ -166,7 +166,7 @@ def record_demos(
     from symlearn_msgs.srv import ResetSim
     from symlearn_ros.ros_client import RosError
 
-    client.set_parameters("/demo_recorder", {"task": task}, timeout)
+    client.set_parameters("/demo_recorder", {"task": task, "robot": robot}, timeout)
     saved = []
     for i in range(count):
         reset = client.call(
@@ -197,17 +197,34 @@ def record_demos(
     return saved
 
 
+def session_robot(args: argparse.Namespace) -> str:
+    """The namespace of robot ``args.robot`` of the session (``--robot K``).
+
+    Raises
+    ------
+    SystemExit
+        If the session has no robot K.
+    """
+    robots = session_robots(args)
+    if not 0 <= args.robot < len(robots):
+        count = f"{len(robots)} robots, 0 to {len(robots) - 1}" if len(robots) > 1 else "one robot, 0"
+        raise SystemExit(f"error: no robot {args.robot} in this session: it has {count} (symlearn up --robots N)")
+    return robots[args.robot]
+
+
 def cmd_demo_record(args: argparse.Namespace) -> int:
     """``symlearn demo record``."""
     if args.count < 1:
         raise SystemExit("--count must be at least 1")
+    robot = session_robot(args)
     _use_domain(args)
     from symlearn_ros.ros_client import RosError
 
     with _client() as client:
-        print(f"recording {args.count} demonstration(s) of {args.task} with the scripted teacher")
+        on = f" on {robot}" if robot else ""
+        print(f"recording {args.count} demonstration(s) of {args.task} with the scripted teacher{on}")
         try:
-            record_demos(client, args.task, args.count, args.seed, args.timeout, robot=session_robots(args)[0])
+            record_demos(client, args.task, args.count, args.seed, args.timeout, robot=robot)
         except RosError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 1

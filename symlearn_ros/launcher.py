@@ -55,6 +55,11 @@ class NodeSpec(NamedTuple):
         return self.label.removeprefix(f"{self.robot}_") if self.robot else self.label
 
     @property
+    def executable(self) -> str:
+        """The name ``ros2 run symlearn_ros`` and the launch file know the node by (``scripts/nodes/``)."""
+        return self.module.rsplit(".", 1)[-1].removesuffix("_node")
+
+    @property
     def fqn(self) -> str:
         """The node's fully qualified ROS name (the key of its section in a params file)."""
         return f"/{self.namespace}/{self.name}" if self.namespace else f"/{self.name}"
@@ -80,8 +85,8 @@ def node_specs(robots: int = 1) -> list[NodeSpec]:
 
     One robot: :data:`NODES` as they are. More: robot K's nodes of :data:`ROBOT_NODES` labelled
     ``robotK_<label>``, under ``/robotK`` with its remapping rules; the shared nodes keep their names and get
-    robot0's rules: the demo recorder records robot0 (``symlearn demo record`` demonstrates on it), the
-    learner's stamps follow robot0's clock.
+    robot0's rules: the learner's stamps follow robot0's clock, and the names the learner and the recorder
+    do not give a robot's namespace themselves (:func:`shared_params`) are robot0's.
     """
     namespaces = robot_namespaces(robots)
     if namespaces == [""]:
@@ -98,6 +103,19 @@ def node_specs(robots: int = 1) -> list[NodeSpec]:
                 )
     shared = tuple(remap_rules(namespaces[0]))
     return specs + [spec._replace(remaps=shared) for spec in NODES if spec.label not in ROBOT_NODES]
+
+
+def shared_params(robots: int) -> dict[str, dict[str, Any]]:
+    """The shared nodes' parameters for ``robots`` robots, by label (none for one robot): the learner and the
+    demo recorder get the robots' namespaces (``robots``; the recorder records the one its ``robot`` names),
+    and the learner resets the sim before every rollout (``reset_every_rollout``), so that a result does not
+    depend on which robot ran the rollout."""
+    if robots == 1:
+        return {}
+    return {  # a list each: one list twice would be a YAML alias in the session's params file, which rcl refuses
+        "learner": {"robots": robot_namespaces(robots), "reset_every_rollout": True},
+        "demo_recorder": {"robots": robot_namespaces(robots)},
+    }
 
 
 #: Groups of nodes that a selection (``NodeSystem.labels``, ``symlearn up --nodes``) may name besides labels,
@@ -304,9 +322,8 @@ class NodeSystem:
         The nodes join the running system on ``domain_id`` (another launcher on this machine, or on another
         host) instead of reserving a domain of their own.
     robots : int
-        Number of simulated robots (:func:`node_specs`); with more than one the learner gets their namespaces
-        (its ``robots``) and resets the arms before every rollout (``reset_every_rollout``), unless ``params``
-        says otherwise.
+        Number of simulated robots (:func:`node_specs`); with more than one the learner and the recorder get
+        their namespaces (:func:`shared_params`), unless ``params`` says otherwise.
     """
 
     domain_id: int | None
@@ -327,9 +344,8 @@ class NodeSystem:
             raise ValueError("joining a running system needs its domain id")
         specs = node_specs(self.robots)
         self.specs = select_nodes(specs, self.labels) if self.labels else specs
-        if self.robots > 1:
-            learner = {"robots": robot_namespaces(self.robots), "reset_every_rollout": True}
-            self.params = {**self.params, "learner": {**learner, **self.params.get("learner", {})}}
+        for label, values in shared_params(self.robots).items():
+            self.params = {**self.params, label: {**values, **self.params.get(label, {})}}
         files = [params_file(), self.session_params_file]
         for spec in self.specs:
             command = node_command(spec.module, spec.namespace, files, spec.remaps)

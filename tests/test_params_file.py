@@ -1,17 +1,20 @@
 """config/symlearn.yaml against every node's declared parameters, and launch/symlearn.launch.py against the launcher.
 
 launch_ros cannot be installed with the ROS wheels used here (README), so the
-launch file is read as Python source: its nodes, namespaces, arguments and the
-parameters it sets are compared with what ``symlearn up`` starts. The params
+launch file is run over stand-ins of launch and launch_ros that record what it
+makes: its nodes, namespaces, remapping rules, arguments and the parameters it
+sets are compared with what ``symlearn up`` starts, for one robot and for two. The params
 file is read by rcl itself (``--params-file``), as a node reads it.
 """
 
 from __future__ import annotations
 
-import ast
 import importlib
+import importlib.util
+import sys
 import tomllib
 from pathlib import Path
+from types import ModuleType, SimpleNamespace
 
 import pytest
 import rclpy
@@ -19,7 +22,7 @@ import yaml
 from rclpy.context import Context
 from rclpy.node import Node
 
-from symlearn_ros.launcher import NODES, NodeSpec, params_file
+from symlearn_ros.launcher import NODES, NodeSpec, NodeSystem, params_file, session_params
 from symlearn_ros.nodes.common import declare_parameters
 from symlearn_ros.ros_domain import pick_domain_id
 
@@ -102,50 +105,106 @@ def test_keys_under_the_wildcard_are_declared_by_some_node():
 
 
 # ------------------------------------------------------------ launch file
-def _launch_tree() -> ast.Module:
-    return ast.parse(LAUNCH_FILE.read_text(), str(LAUNCH_FILE))
+class _Recorded:
+    """A launch or launch_ros class of the launch file, recording how it was made."""
+
+    def __init__(self, *args: object, **kwargs: object) -> None:
+        self.args, self.kwargs = args, kwargs
 
 
-def _literal_args(call: ast.Call) -> list[object]:
-    return [ast.literal_eval(a) for a in call.args]
+class _LaunchConfiguration(_Recorded):
+    def perform(self, context: SimpleNamespace) -> str:
+        return context.launch_configurations[self.args[0]]
 
 
-def _launch_nodes() -> list[tuple[str, str, set[str]]]:
-    """(executable, namespace, names of its keyword parameters) of each ``node(...)`` call, in order."""
-    calls = [
-        n
-        for n in ast.walk(_launch_tree())
-        if isinstance(n, ast.Call) and isinstance(n.func, ast.Name) and n.func.id == "node"
-    ]
-    out = []
-    for call in sorted(calls, key=lambda c: (c.lineno, c.col_offset)):
-        args = _literal_args(call)
-        out.append((args[0], args[1] if len(args) > 1 else "", {k.arg for k in call.keywords}))
-    return out
-
-
-def test_the_launch_file_starts_the_launchers_nodes_in_their_namespaces():
-    expected = [(executable_of(spec.module), spec.namespace) for spec in NODES]
-    assert [(exe, ns) for exe, ns, _ in _launch_nodes()] == expected
-
-
-def test_the_launch_file_declares_its_arguments_and_passes_them_where_they_take_effect():
-    tree = _launch_tree()
-    declared_args = {
-        _literal_args(n)[0]
-        for n in ast.walk(tree)
-        if isinstance(n, ast.Call) and getattr(n.func, "id", None) == "DeclareLaunchArgument"
+def _stand_ins() -> dict[str, SimpleNamespace]:
+    """Modules of launch and launch_ros with the names the launch file imports (they cannot be installed)."""
+    recorded = {name: type(name, (_Recorded,), {}) for name in ("DeclareLaunchArgument", "OpaqueFunction", "Node")}
+    names = ("LaunchDescription", "PathJoinSubstitution", "ParameterValue", "FindPackageShare")
+    recorded |= {name: type(name, (_Recorded,), {}) for name in names}
+    return {
+        "launch": SimpleNamespace(LaunchDescription=recorded["LaunchDescription"]),
+        "launch.actions": SimpleNamespace(
+            DeclareLaunchArgument=recorded["DeclareLaunchArgument"], OpaqueFunction=recorded["OpaqueFunction"]
+        ),
+        "launch.substitutions": SimpleNamespace(
+            LaunchConfiguration=_LaunchConfiguration, PathJoinSubstitution=recorded["PathJoinSubstitution"]
+        ),
+        "launch_ros.actions": SimpleNamespace(Node=recorded["Node"]),
+        "launch_ros.parameter_descriptions": SimpleNamespace(ParameterValue=recorded["ParameterValue"]),
+        "launch_ros.substitutions": SimpleNamespace(FindPackageShare=recorded["FindPackageShare"]),
     }
-    assert declared_args == {"use_sim_time", "mode", "data_dir", "params_file"}
-    session = next(
-        n.value for n in ast.walk(tree) if isinstance(n, ast.Assign) and getattr(n.targets[0], "id", None) == "session"
-    )
-    set_by_launch = {ast.literal_eval(k) for k in session.keys} | set().union(*(kw for _, _, kw in _launch_nodes()))
-    # A launch file passes dict parameters under /**, which lose to a key in a node's own section of the params file.
-    wildcard = yaml.safe_load(PARAMS_FILE.read_text())["/**"]["ros__parameters"]
-    assert set_by_launch == {"use_sim_time", "data_dir", "mode", "resume_interrupted"} and set_by_launch <= set(
-        wildcard
-    )
+
+
+@pytest.fixture
+def launch_file(monkeypatch) -> ModuleType:
+    """The launch file, imported over stand-ins of launch and launch_ros."""
+    for name, module in _stand_ins().items():
+        monkeypatch.setitem(sys.modules, name, module)
+    spec = importlib.util.spec_from_file_location("symlearn_launch", LAUNCH_FILE)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _launch(launch_file: ModuleType, **arguments: str) -> tuple[dict[str, _Recorded], list[_Recorded]]:
+    """(declared arguments by name, launched nodes) of ``ros2 launch ... name:=value ...``."""
+    description = launch_file.generate_launch_description()
+    declared = {a.args[0]: a for a in description.args[0] if type(a).__name__ == "DeclareLaunchArgument"}
+    (opaque,) = [a for a in description.args[0] if type(a).__name__ == "OpaqueFunction"]
+    values = {name: a.kwargs["default_value"] for name, a in declared.items()}
+    values |= {"params_file": str(PARAMS_FILE), **arguments}
+    return declared, opaque.kwargs["function"](SimpleNamespace(launch_configurations=values))
+
+
+def _launched(node: _Recorded) -> tuple[str, str, list[str]]:
+    """(executable, fully qualified name, remapping rules) of a launched node."""
+    namespace = node.kwargs["namespace"]
+    name = next(spec.name for spec in NODES if spec.executable == node.kwargs["executable"])
+    rules = [f"{a}:={b}" for a, b in node.kwargs["remappings"]]
+    return node.kwargs["executable"], f"/{namespace}/{name}" if namespace else f"/{name}", rules
+
+
+def test_the_launch_file_starts_the_launchers_nodes_in_their_namespaces(launch_file):
+    _, nodes = _launch(launch_file)
+    assert [executable_of(spec.module) for spec in NODES] == [spec.executable for spec in NODES]
+    assert [_launched(n) for n in nodes] == [(spec.executable, spec.fqn, []) for spec in NODES]
+
+
+@pytest.mark.parametrize("selection", ["", "robot1,learner", "sim_bridge"])
+def test_robots_2_launches_the_nodes_namespaces_remaps_and_robot_parameters_of_symlearn_up(
+    launch_file, tmp_path, selection
+):
+    """``robots:=2 [nodes:=...]`` against ``symlearn up --robots 2 [--nodes ...]`` (its NodeSystem)."""
+    _, nodes = _launch(launch_file, robots="2", nodes=selection)
+    system = NodeSystem(None, tmp_path, robots=2, labels=selection.split(",") if selection else None)
+    assert [_launched(n) for n in nodes] == [(s.executable, s.fqn, list(s.remaps)) for s in system.specs]
+    session = session_params(system.specs, system.params, yaml.safe_load(PARAMS_FILE.read_text()))
+    for node, spec in zip(nodes, system.specs):
+        given = node.kwargs["parameters"][1]
+        assert node.kwargs["parameters"][0] == str(PARAMS_FILE) and node.kwargs["respawn"] is True
+        assert {k: v for k, v in given.items() if k in session[spec.fqn]["ros__parameters"]} == session[spec.fqn][
+            "ros__parameters"
+        ], spec.label
+    if not selection:
+        learner = nodes[[s.label for s in system.specs].index("learner")].kwargs["parameters"][1]
+        recorder = nodes[[s.label for s in system.specs].index("demo_recorder")].kwargs["parameters"][1]
+        assert learner["robots"] == recorder["robots"] == ["robot0", "robot1"] and learner["reset_every_rollout"]
+
+
+def test_the_launch_file_declares_its_arguments_and_passes_them_where_they_take_effect(launch_file):
+    declared_args, nodes = _launch(launch_file, robots="2")
+    assert set(declared_args) == {"use_sim_time", "mode", "data_dir", "params_file", "robots", "nodes"}
+    # A launch file passes dict parameters under /**, which lose to a key in a node's own section of the params
+    # file: for a node with a section there, every key the launch file sets is under /** there.
+    sections = yaml.safe_load(PARAMS_FILE.read_text())
+    wildcard = sections["/**"]["ros__parameters"]
+    for node in nodes:
+        _, fqn, _ = _launched(node)
+        if fqn.lstrip("/") in sections:
+            assert set(node.kwargs["parameters"][1]) <= set(wildcard), fqn
+    given = {key for node in nodes for key in node.kwargs["parameters"][1]}
+    assert {"use_sim_time", "data_dir", "mode", "resume_interrupted", "robots", "reset_every_rollout"} <= given
 
 
 def test_the_launch_file_and_params_file_are_installed_where_ros2_launch_finds_them():

@@ -16,6 +16,11 @@ motion gives the same arrays whenever the recording started and stopped.
 ``~/get`` (GetDemo) serves one's arrays to a learner on any host
 (:mod:`symlearn_ros.nodes.demo_source`); ``~/demo_paths``
 (visualization_msgs/MarkerArray, latched) shows the recorded paths in RViz.
+
+With several robots (``robots``: their namespaces, set by ``symlearn up --robots N``) the recorder follows
+each robot's topics (``/robot1/joint_states`` ...) and records the one the parameter ``robot`` names
+(``symlearn demo record --robot K`` sets it; "" is the first); the bag keeps the names of one robot
+(``/joint_states`` ...), so that it plays as any recording does.
 """
 
 from __future__ import annotations
@@ -42,6 +47,7 @@ from symlearn_ros.nodes.demo_source import fill_demo_response
 from symlearn_ros.nodes.markers import path_markers
 from symlearn_ros.nodes.rt_loop import FastTake, RtLoopNode
 from symlearn_ros.robot.model import DualArmModel, find_robot_dir
+from symlearn_ros.robot_names import robot_name
 from symlearn_ros.tasks import check_task
 
 PARAMS = [
@@ -60,6 +66,19 @@ PARAMS = [
     ),
     Param("min_samples", MIN_SAMPLES, "recordings with fewer kept samples are refused", range=(2, 1_000_000)),
     Param("robot_dir", "", "folder with baxter_dual_arm.urdf/.yaml (default: installed share/symlearn_ros/urdf)"),
+    Param(
+        "robots",
+        [""],
+        "namespaces of the robots whose topics are followed (robot1: /robot1/joint_states ...); [''] is the only "
+        "robot's names (/joint_states ...); symlearn up --robots N sets it",
+    ),
+    Param(
+        "robot",
+        "",
+        "the robot (one of robots) the next recording records; '' is the first (symlearn demo record --robot K "
+        "sets it)",
+        read_only=False,
+    ),
 ]
 
 #: Queue of the recording subscriptions: nothing is lost while the bag writer catches up.
@@ -116,7 +135,9 @@ class DemoRecorder(RtLoopNode):
         self.lock = threading.Lock()  # the recording in progress (services and the record loop)
         self.recording: DemoRecording | None = None
         self.bag: BagRecorder | None = None
-        self.latched: dict[int, bytes] = {}  # newest message of each latched topic (TOPICS index)
+        self.robots: list[str] = list(self.p["robots"])
+        self.latched: dict[tuple[int, int], bytes] = {}  # newest message of each robot's latched topic (robot, TOPICS)
+        self.recorded_robot = 0  # the robots index of the recording in progress
         self.stamp_ns: int | None = None  # newest joint state's stamp in this recording: the log time of the rest
         self.n_messages = 0
         group = MutuallyExclusiveCallbackGroup()
@@ -133,7 +154,8 @@ class DemoRecorder(RtLoopNode):
                 )
         self._create_rt_node()
         subs = [
-            self.rt_node.create_subscription(cls, topic, lambda _m: None, qos, raw=True)
+            self.rt_node.create_subscription(cls, robot_name(robot, topic), lambda _m: None, qos, raw=True)
+            for robot in self.robots
             for topic, _, cls, qos in TOPICS
         ]
         self.fast = FastTake(self.rt_node, subs)
@@ -144,11 +166,12 @@ class DemoRecorder(RtLoopNode):
     # ------------------------------------------------------------ record
     def _run_loop(self) -> None:
         while self.running:
-            for index, raw in self.fast.take(0.05):
+            for sub, raw in self.fast.take(0.05):
+                robot, index = divmod(sub, len(TOPICS))
                 with self.lock:
                     if TOPICS[index][3] is RECORD_LATCHED_QOS:
-                        self.latched[index] = raw
-                    if self.recording is not None:
+                        self.latched[robot, index] = raw
+                    if self.recording is not None and robot == self.recorded_robot:
                         self._record(index, raw)
 
     def _record(self, index: int, raw: bytes) -> None:
@@ -162,8 +185,9 @@ class DemoRecorder(RtLoopNode):
         first = self.stamp_ns is None
         self.stamp_ns = stamp_ns
         if first:
-            for latched, message in self.latched.items():
-                self._write(latched, self.stamp_ns, message)
+            for (robot, latched), message in self.latched.items():
+                if robot == self.recorded_robot:
+                    self._write(latched, self.stamp_ns, message)
         self._write(0, self.stamp_ns, raw)  # the message exactly as it arrived
         rec = self.recording
         if names != rec.joint_names or position.size != len(rec.joint_names):
@@ -176,10 +200,11 @@ class DemoRecorder(RtLoopNode):
     def _write(self, index: int, stamp_ns: int, raw: bytes) -> None:
         """Append a message of ``TOPICS[index]``, its connection made with the QoS its publishers offer."""
         topic, msgtype = TOPICS[index][:2]
+        source = robot_name(self.robots[self.recorded_robot], topic)
         offered = (
             None
             if topic in self.bag
-            else [bag_qos(i.qos_profile) for i in self.rt_node.get_publishers_info_by_topic(topic)]
+            else [bag_qos(i.qos_profile) for i in self.rt_node.get_publishers_info_by_topic(source)]
         )
         self.bag.write(topic, msgtype, stamp_ns, raw, offered)  # type: ignore[union-attr]
 
@@ -191,6 +216,11 @@ class DemoRecorder(RtLoopNode):
                     f"already recording {self.recording.name!r}; call ~/stop first",
                 )
                 return response
+            robot = self.get_parameter("robot").value or self.robots[0]
+            if robot not in self.robots:
+                response.success = False
+                response.message = f"cannot start: no robot {robot!r}; the recorder follows {self.robots}"
+                return response
             try:
                 task = check_task(self.get_parameter("task").value)
                 name = self.store.next_name(task)
@@ -199,8 +229,10 @@ class DemoRecorder(RtLoopNode):
                 response.success, response.message = False, f"cannot start: {exc} (set the parameter 'task')"
                 return response
             self.recording = DemoRecording(name, task, list(self.model.joint_names))
+            self.recorded_robot = self.robots.index(robot)
             self.stamp_ns, self.n_messages = None, 0
-        response.success, response.message = True, f"recording {name}"
+        on = f" on {robot}" if robot else ""
+        response.success, response.message = True, f"recording {name}{on}"
         self.get_logger().info(response.message)
         return response
 
