@@ -20,6 +20,7 @@ more than one node, and a name given here would rename them all.
 """
 
 from pathlib import Path
+from typing import List  # noqa: UP035 (launch accepts typing.List[str], not list[str], as a value type)
 
 import yaml
 from launch.actions import DeclareLaunchArgument, OpaqueFunction
@@ -34,6 +35,16 @@ from symlearn_ros.launcher import node_specs, select_nodes, session_params, shar
 PACKAGE = "symlearn_ros"
 #: Seconds before a node that exited is started again.
 RESPAWN_DELAY = 2.0
+
+
+def typed(value: object) -> object:
+    """A parameter value of the launcher's table as launch_ros passes it on unchanged: it reads a plain string
+    (and each string of a list) as YAML, which would make ``""`` None and ``"true"`` a bool."""
+    if isinstance(value, str):
+        return ParameterValue(value, value_type=str)
+    if isinstance(value, list) and value and all(isinstance(v, str) for v in value):
+        return ParameterValue(value, value_type=List[str])  # noqa: UP006 (see the import)
+    return value
 
 
 def launch_nodes(context) -> list[Node]:
@@ -58,7 +69,14 @@ def launch_nodes(context) -> list[Node]:
             executable=spec.executable,
             namespace=spec.namespace or None,
             remappings=[tuple(rule.split(":=", 1)) for rule in spec.remaps],
-            parameters=[params_file, {**own[spec.fqn]["ros__parameters"], **session, **by_kind.get(spec.kind, {})}],
+            parameters=[
+                params_file,
+                {
+                    **{key: typed(value) for key, value in own[spec.fqn]["ros__parameters"].items()},
+                    **session,
+                    **by_kind.get(spec.kind, {}),
+                },
+            ],
             output="screen",
             respawn=True,
             respawn_delay=RESPAWN_DELAY,

@@ -15,6 +15,7 @@ import sys
 import tomllib
 from pathlib import Path
 from types import ModuleType, SimpleNamespace
+from typing import List  # noqa: UP035 (what the launch file hands launch as a value type)
 
 import pytest
 import rclpy
@@ -165,6 +166,14 @@ def _launched(node: _Recorded) -> tuple[str, str, list[str]]:
     return node.kwargs["executable"], f"/{namespace}/{name}" if namespace else f"/{name}", rules
 
 
+def _values(node: _Recorded) -> dict[str, object]:
+    """The launch file's own parameters of a node, each as given (a ParameterValue's value)."""
+    given = node.kwargs["parameters"][1]
+    typed = {k: v for k, v in given.items() if type(v).__name__ == "ParameterValue"}
+    assert all(v.kwargs["value_type"] in (str, bool, List[str]) for v in typed.values()), typed  # noqa: UP006
+    return {k: v.args[0] if k in typed else v for k, v in given.items()}
+
+
 def test_the_launch_file_starts_the_launchers_nodes_in_their_namespaces(launch_file):
     _, nodes = _launch(launch_file)
     assert [executable_of(spec.module) for spec in NODES] == [spec.executable for spec in NODES]
@@ -181,14 +190,13 @@ def test_robots_2_launches_the_nodes_namespaces_remaps_and_robot_parameters_of_s
     assert [_launched(n) for n in nodes] == [(s.executable, s.fqn, list(s.remaps)) for s in system.specs]
     session = session_params(system.specs, system.params, yaml.safe_load(PARAMS_FILE.read_text()))
     for node, spec in zip(nodes, system.specs):
-        given = node.kwargs["parameters"][1]
+        given = _values(node)
         assert node.kwargs["parameters"][0] == str(PARAMS_FILE) and node.kwargs["respawn"] is True
-        assert {k: v for k, v in given.items() if k in session[spec.fqn]["ros__parameters"]} == session[spec.fqn][
-            "ros__parameters"
-        ], spec.label
+        own = session[spec.fqn]["ros__parameters"]
+        assert {k: v for k, v in given.items() if k in own} == own, spec.label
     if not selection:
-        learner = nodes[[s.label for s in system.specs].index("learner")].kwargs["parameters"][1]
-        recorder = nodes[[s.label for s in system.specs].index("demo_recorder")].kwargs["parameters"][1]
+        learner = _values(nodes[[s.label for s in system.specs].index("learner")])
+        recorder = _values(nodes[[s.label for s in system.specs].index("demo_recorder")])
         assert learner["robots"] == recorder["robots"] == ["robot0", "robot1"] and learner["reset_every_rollout"]
 
 
