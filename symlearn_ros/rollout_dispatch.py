@@ -123,8 +123,8 @@ class RolloutDispatcher:
         name = self.names[robot]
         if up and before is False:
             self.log.info(f"{name} is up: it takes rollouts")
-        elif not up:
-            self.log.warning(
+        elif not up:  # at start (not up yet) for information; later a warning
+            (self.log.info if before is None else self.log.warning)(
                 f"{name} is {'not up yet' if before is None else 'down'} (its clock is silent or an executor's "
                 "action server is gone): its rollouts go to the other robots"
             )
