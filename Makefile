@@ -41,9 +41,10 @@ $(STAMPS)/project: $(STAMPS)/msgs $(STAMPS)/upstream-msgs $(SOURCES)
 	@rm -rf build symlearn_ros.egg-info
 	@touch $@
 
-# The compiled cloth kernels, cached on disk beside their source (numba recompiles when it changes).
-$(STAMPS)/kernels: $(STAMPS)/project sim_bridge/cloth_kernels.py
+# The compiled cloth and REPS kernels, cached on disk beside their source (numba recompiles when it changes).
+$(STAMPS)/kernels: $(STAMPS)/project sim_bridge/cloth_kernels.py symlearn_ros/reps_kernels.py
 	$(BIN)/python -m sim_bridge.cloth_kernels
+	$(BIN)/python -m symlearn_ros.reps_kernels
 	@touch $@
 
 demo: setup

@@ -10,9 +10,10 @@ Timing: the full study (8 scenarios, both methods each, both REPS M-steps,
 10 seeds, 500 updates × 10 rollouts, the setups with their refinement) on 2
 worker processes, then its outputs as ``symlearn experiment table1`` writes
 them (``table1.json``, the plots on 2 workers, ``table1.md``); prints the wall
-time of each phase, the learning time per update of each worker's lockstep
-group, and the cost of one single-run update (what the ROS learner node pays
-per update: ``propose`` + ``update`` of ``n_runs = 1``). Exits with 1 if the
+time of each phase and the CPU time of the study's and the plots' workers
+(what a loaded machine inflates less), the learning time per update of each
+worker's lockstep group, and the cost of one single-run update (what the ROS
+learner node pays per update: ``propose`` + ``update`` of ``n_runs = 1``). Exits with 1 if the
 study and its outputs take 10 s or more.
 
 ``--mstep``: the REPS M-steps that were considered, on plane_known and
@@ -34,6 +35,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import sys
 import tempfile
 import time
@@ -70,29 +72,35 @@ def _single_run_cost(method: str, updates: int = 200) -> float:
     return (time.perf_counter() - tic) / updates
 
 
+def _children_cpu() -> float:
+    """CPU seconds (user + system) of this process's finished child processes (the pools' workers)."""
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
 def timing() -> int:
     config = table1.Config()
     print(f"load average before: {os.getloadavg()[0]:.2f} (2 cores)")
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
-        tic = time.perf_counter()
+        cpu0, tic = _children_cpu(), time.perf_counter()
         result = table1.run_study(config, workers=2, progress=False)
-        learned = time.perf_counter()
+        learned, cpu1 = time.perf_counter(), _children_cpu()
         doc = table1.build_json(config, result)
         (out / "table1.json").write_text(json.dumps(doc, indent=1), encoding="utf-8")
         evaluated = time.perf_counter()
         table1.write_plots(out, config, result, doc["paper"], workers=2)
-        plotted = time.perf_counter()
+        plotted, cpu2 = time.perf_counter(), _children_cpu()
         (out / "table1.md").write_text(table1.build_markdown(doc, plotted - tic), encoding="utf-8")
         total = time.perf_counter() - tic
     print(
         f"full Table I study: {len(result.results)} runs (8 scenarios × 2 methods × {len(config.m_steps)} M-steps) × "
         f"{config.seeds} seeds × {config.updates} updates × {config.rollouts} rollouts on 2 workers: "
-        f"{learned - tic:.1f} s"
+        f"{learned - tic:.1f} s (CPU of the workers {cpu1 - cpu0:.1f} s)"
     )
     print(
-        f"  table1.json {evaluated - learned:.1f} s, plots on 2 workers {plotted - evaluated:.1f} s, table1.md "
-        f"{total - (plotted - tic):.2f} s"
+        f"  table1.json {evaluated - learned:.1f} s, plots on 2 workers {plotted - evaluated:.1f} s (CPU of the "
+        f"workers {cpu2 - cpu1:.1f} s), table1.md {total - (plotted - tic):.2f} s"
     )
     print(
         f"study and outputs: {total:.1f} s "
@@ -145,7 +153,7 @@ def _result(mean, cov, new_mean, new_cov, chol, eta, p):
     )
 
 
-def coupled_step(mean, cov, chol, samples, rewards, epsilon, cov_share=None):
+def coupled_step(mean, cov, chol, samples, rewards, epsilon, cov_share=None, weights=None):
     """One shared step for mean and covariance: the moment projection of (1 - a) pi_old + a p."""
     eta, p, mu, scatter = _weighted(samples, rewards, epsilon)
     delta = mu - mean
@@ -161,13 +169,13 @@ def coupled_step(mean, cov, chol, samples, rewards, epsilon, cov_share=None):
     return _result(mean, cov, mean + lo[:, None] * delta, 0.5 * (c + c.transpose(0, 2, 1)), chol, eta, p)
 
 
-def ml_floor_step(mean, cov, chol, samples, rewards, epsilon, cov_share=None):
+def ml_floor_step(mean, cov, chol, samples, rewards, epsilon, cov_share=None, weights=None):
     """Plain weighted ML (a = 1) with a 1e-6 variance floor: the KL is not bounded."""
     eta, p, mu, scatter = _weighted(samples, rewards, epsilon)
     return _result(mean, cov, mu, scatter + 1e-6 * np.eye(mean.shape[1]), chol, eta, p)
 
 
-def mean_only_step(mean, cov, chol, samples, rewards, epsilon, cov_share=None):
+def mean_only_step(mean, cov, chol, samples, rewards, epsilon, cov_share=None, weights=None):
     """Fixed covariance, mean step bounded by the full epsilon."""
     eta, p, mu, _ = _weighted(samples, rewards, epsilon)
     delta = mu - mean

@@ -315,6 +315,28 @@ class Strategy(ABC):
         if len(gens) != self.n_runs:
             raise ValueError(f"rngs must hold {self.n_runs} generators (one per run), got {len(gens)}")
         z = np.stack([rng_or_error(g, f"rngs[{i}]").standard_normal((r, self.n_params)) for i, g in enumerate(gens)])
+        return self.propose_normals(z)
+
+    def propose_normals(self, z: np.ndarray) -> Proposal:
+        """The rollouts of given standard normal draws: :meth:`propose_batch` after its draws.
+
+        ``propose_batch(R, rngs)`` is ``propose_normals(z)`` with ``z[b] =
+        rngs[b].standard_normal((R, n_params))``; a caller that draws the
+        normals of several updates at once (``standard_normal((k, R,
+        n_params))`` gives the same numbers as ``k`` calls in a row) passes
+        each update's here.
+
+        Parameters
+        ----------
+        z : numpy.ndarray, shape (B, R, n_params)
+            C-contiguous standard normal draws of every run.
+
+        Returns
+        -------
+        Proposal
+        """
+        if z.ndim != 3 or z.shape[0] != self.n_runs or z.shape[2] != self.n_params or z.shape[1] < 1:
+            raise ValueError(f"z must have shape ({self.n_runs}, R >= 1, {self.n_params}), got {z.shape}")
         parts = []
         for reps, sl in zip(self._reps, self._slices()):
             chol = reps.cholesky()
@@ -553,7 +575,7 @@ class Strategy(ABC):
 
 
 def update_batches(
-    strategies: Sequence[Strategy], proposals: Sequence[Proposal], rewards: Sequence[object]
+    strategies: Sequence[Strategy], proposals: Sequence[Proposal], rewards: Sequence[object], *, kl: bool = True
 ) -> list[UpdateInfo]:
     """Update several strategies, each from the rewards of its proposal, at once.
 
@@ -571,6 +593,10 @@ def update_batches(
     proposals : sequence of Proposal
         Each strategy's batched proposal since its last update.
     rewards : sequence of array_like, shapes (B_i, R_i)
+    kl : bool
+        Compute the ``"weighted_ml"`` M-step's ``KL(new || old)``
+        (:func:`~symlearn_ros.reps.update_validated`); ``kl`` and
+        ``kl_blocks`` are NaN for it if not.
 
     Returns
     -------
@@ -590,7 +616,7 @@ def update_batches(
             blocks.append(reps)
             samples.append(params[:, :, sl])
             block_rewards.append(rew)
-    results = update_validated(blocks, samples, block_rewards)
+    results = update_validated(blocks, samples, block_rewards, kl=kl)
     infos, start = [], 0
     for strategy, (_, rew) in zip(strategies, checked):
         n = len(strategy._reps)

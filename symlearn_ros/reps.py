@@ -54,6 +54,8 @@ DEFAULT_M_STEP = "kl_split"
 #: (precision ``31 ** -4`` ≈ 1.1e-6 of the step; the result is always feasible).
 ALPHA_GRID = 32
 ALPHA_LEVELS = 4
+#: What :func:`solve_temperature` returns: ``eta`` (B,), the sample weights (B, N), ``KL(p || uniform)`` (B,).
+Weights = tuple[np.ndarray, np.ndarray, np.ndarray]
 
 
 @dataclass(frozen=True)
@@ -148,6 +150,13 @@ def check_m_step(m_step: object) -> str:
     if m_step not in M_STEPS:
         raise ValueError(f"m_step must be one of {', '.join(M_STEPS)}, got {m_step!r}")
     return str(m_step)
+
+
+def reps_kernels():
+    """:mod:`symlearn_ros.reps_kernels`, imported at the first M-step (numba's import is not free)."""
+    from symlearn_ros import reps_kernels as kernels
+
+    return kernels
 
 
 def _solve_lower(chol: np.ndarray, rhs: np.ndarray) -> np.ndarray:
@@ -281,23 +290,33 @@ def _largest_cov_step(lam: np.ndarray, dim: int, bound: float) -> np.ndarray:
     always feasible. The covariance KL is convex in ``c`` and 0 at ``c = 0``,
     so along a grid the feasible points come first: the first infeasible one
     is found by bisection over the grid indices (5 evaluations per level
-    instead of 32), at the same grid points, evaluated the same way.
+    instead of 32), at the same grid points, evaluated the same way. The
+    logarithms of every evaluation are numpy's (:func:`_cov_kl`'s
+    expressions); the rest of the KL, its test and the bisection's
+    bookkeeping are :func:`~symlearn_ros.reps_kernels.cov_step_bisection`,
+    the same IEEE operations in one compiled call.
     """
     n_runs = lam.shape[0]
     lo, hi = np.zeros(n_runs), np.ones(n_runs)
     frac = np.linspace(0.0, 1.0, ALPHA_GRID)
-    for _ in range(ALPHA_LEVELS):
-        span = hi - lo  # grid point i: lo + span * frac[i]; point 0 (lo) is feasible
-        first, last = np.ones(n_runs, dtype=int), np.full(n_runs, ALPHA_GRID)  # first infeasible index in [first, last]
-        while np.any(first < last):
-            mid = (first + last) // 2
-            bad = _cov_kl(lo + span * frac[np.minimum(mid, ALPHA_GRID - 1)], lam, dim) > bound
-            active = first < last
-            last = np.where(active & bad, mid, last)
-            first = np.where(active & ~bad, mid + 1, first)
-        lo_new = lo + span * frac[first - 1]
-        hi_new = lo + span * frac[np.minimum(first, ALPHA_GRID - 1)]
-        lo, hi = lo_new, np.where(first < ALPHA_GRID, hi_new, lo_new)
+    excess = lam.sum(axis=1) - dim  # tr(L^-1 S L^-T) - d
+    bisection = reps_kernels().cov_step_bisection
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for _ in range(ALPHA_LEVELS):
+            span = hi - lo  # grid point i: lo + span * frac[i]; point 0 (lo) is feasible
+            first, last = np.ones(n_runs, dtype=np.int64), np.full(n_runs, ALPHA_GRID, dtype=np.int64)
+            mid = (first + last) // 2  # first infeasible index in [first, last]; the next one read: mid
+            step = lo + span * frac[np.minimum(mid, ALPHA_GRID - 1)]
+            active = True
+            while active:
+                c = step[:, None]
+                logs = np.sum(np.log((1.0 - c) + c * lam), axis=1)
+                active = bisection(
+                    step, logs, np.log(1.0 - step), excess, dim - lam.shape[1], bound, lo, span, frac, first, last, mid
+                )
+            lo_new = lo + span * frac[first - 1]
+            hi_new = lo + span * frac[np.minimum(first, ALPHA_GRID - 1)]
+            lo, hi = lo_new, np.where(first < ALPHA_GRID, hi_new, lo_new)
     return lo
 
 
@@ -309,6 +328,7 @@ def reps_step(
     rewards: np.ndarray,
     epsilon: float,
     cov_share: float = DEFAULT_COV_SHARE,
+    weights: Weights | None = None,
 ) -> BatchREPSUpdate:
     """One episodic REPS update of ``B`` independent runs (validated inputs).
 
@@ -327,12 +347,15 @@ def reps_step(
         KL bound [nats] of the sample weights and of ``KL(new || old)``.
     cov_share : float
         Part of ``epsilon`` given to the covariance term, in (0, 1).
+    weights : Weights, optional
+        :func:`solve_temperature` of ``rewards`` and ``epsilon`` if already
+        solved (with other runs: every run's weights are its own bits).
 
     Returns
     -------
     BatchREPSUpdate
     """
-    eta, p, sample_kl = solve_temperature(rewards, epsilon)
+    eta, p, sample_kl = solve_temperature(rewards, epsilon) if weights is None else weights
     n, d = samples.shape[1:]
     eps_cov = cov_share * epsilon
     eps_mean = epsilon - eps_cov
@@ -352,11 +375,11 @@ def reps_step(
     cov_step = _largest_cov_step(lam, d, eps_cov)
     kl_cov = _cov_kl(cov_step, lam, d)
     kl_mean = 0.5 * mean_step**2 * b2
-    c = cov_step[:, None, None]
-    new_cov = (1.0 - c) * cov + c * np.matmul(weighted.transpose(0, 2, 1), weighted)
+    # 0.5 (A + A^T), A = (1 - c) cov + c W^T W: one compiled pass, the numpy expression's bits.
+    new_cov = reps_kernels().blend_symmetric(cov, np.matmul(weighted.transpose(0, 2, 1), weighted), cov_step)
     return BatchREPSUpdate(
         mean=mean + mean_step[:, None] * delta,
-        cov=0.5 * (new_cov + new_cov.transpose(0, 2, 1)),
+        cov=new_cov,
         kl=kl_mean + kl_cov,
         kl_mean=kl_mean,
         kl_cov=kl_cov,
@@ -406,6 +429,8 @@ def weighted_ml_step(
     rewards: np.ndarray,
     epsilon: float,
     min_variance: np.ndarray,
+    weights: Weights | None = None,
+    kl: bool = True,
 ) -> BatchREPSUpdate:
     """One episodic REPS update with the weighted maximum-likelihood M-step (validated inputs).
 
@@ -422,6 +447,11 @@ def weighted_ml_step(
         KL bound of the sample weights [nats].
     min_variance : numpy.ndarray, shape (d,) or (B, d), all > 0
         Variance floor added to the diagonal of the new covariance (per run if 2-D).
+    weights : Weights, optional
+        As :func:`reps_step`.
+    kl : bool
+        Compute ``KL(new || old)`` (a Cholesky factorization and a triangular
+        solve per run, for the diagnostics only); NaN if not.
 
     Returns
     -------
@@ -429,17 +459,16 @@ def weighted_ml_step(
         ``mean_step = cov_step = 1``; ``kl`` the achieved ``KL(new || old)``
         (not bounded by ``epsilon``), ``sample_kl`` the bounded one.
     """
-    eta, p, sample_kl = solve_temperature(rewards, epsilon)
+    eta, p, sample_kl = solve_temperature(rewards, epsilon) if weights is None else weights
     new_mean = np.einsum("bn,bnd->bd", p, samples)
     centred = samples - new_mean[:, None, :]
     # Bias correction of the weighted covariance: 1 - sum p_i^2 (0 when one sample takes all the weight).
     unbiased = 1.0 - np.sum(p * p, axis=1)
     scale = np.where(unbiased > 1e-12, 1.0 / np.maximum(unbiased, 1e-12), 0.0)
-    # sum_n (p_n c_nd) c_ne, accumulated over n in order (the same bits as the three-operand einsum, faster).
-    scatter = np.einsum("bnd,bne->bde", p[:, :, None] * centred, centred) * scale[:, None, None]
-    floor = np.eye(mean.shape[1]) * min_variance[..., None, :]  # diag(min_variance), per run if 2-D
-    new_cov = 0.5 * (scatter + scatter.transpose(0, 2, 1)) + floor
-    kl_mean, kl_cov = _kl_terms(new_mean, new_cov, mean, chol)
+    # 0.5 (S + S^T) + diag(min_variance), S = scale sum_n (p_n c_n) c_n^T summed over n in order (einsum's bits).
+    floor = np.ascontiguousarray(np.broadcast_to(min_variance, mean.shape))  # per run
+    new_cov = reps_kernels().weighted_scatter(p[:, :, None] * centred, centred, scale, floor)
+    kl_mean, kl_cov = _kl_terms(new_mean, new_cov, mean, chol) if kl else (np.full(mean.shape[0], np.nan),) * 2
     ones = np.ones(mean.shape[0])
     return BatchREPSUpdate(
         mean=new_mean,
@@ -563,9 +592,15 @@ class BatchREPS:
         x = finite_array(x, "samples")
         return update_validated([self], [x], [finite_rewards(rewards, x.shape[:2])])[0]
 
-    def _accept(self, result: BatchREPSUpdate, samples: np.ndarray, rewards: np.ndarray) -> None:
-        """Take the new distributions of ``result`` and keep the last ``reuse`` new samples for the next update."""
-        self.mean, self.cov, self._chol = result.mean, result.cov, None
+    def _accept(
+        self, result: BatchREPSUpdate, samples: np.ndarray, rewards: np.ndarray, chol: np.ndarray | None = None
+    ) -> None:
+        """Take the new distributions of ``result`` and keep the last ``reuse`` new samples for the next update.
+
+        ``chol``: the Cholesky factors of ``result.cov`` if already computed
+        (:func:`update_validated`); None: :meth:`cholesky` computes them when asked.
+        """
+        self.mean, self.cov, self._chol = result.mean, result.cov, chol
         keep = min(self.reuse, samples.shape[1])
         self.buffer_samples = samples[:, samples.shape[1] - keep :].copy()
         self.buffer_rewards = rewards[:, rewards.shape[1] - keep :].copy()
@@ -613,13 +648,69 @@ class BatchREPS:
         return new
 
 
+def _cholesky_or_none(cov: np.ndarray) -> np.ndarray | None:
+    """Lower Cholesky factors of covariances (B, d, d) in one numpy call, or None if one is not positive definite.
+
+    ``numpy.linalg.cholesky`` factors a stack matrix by matrix, so a run's
+    factor is the bits of :meth:`BatchREPS.cholesky` of its own covariance.
+    None leaves the factorization (and its error) to :meth:`BatchREPS.cholesky`.
+    """
+    try:
+        return np.linalg.cholesky(cov)
+    except np.linalg.LinAlgError:
+        return None
+
+
 def _stacked(arrays: list[np.ndarray]) -> np.ndarray:
     """The arrays concatenated along the run axis (the array itself if there is one)."""
     return arrays[0] if len(arrays) == 1 else np.concatenate(arrays)
 
 
-def update_validated(
+def _pool(
     instances: Sequence[BatchREPS], samples: Sequence[np.ndarray], rewards: Sequence[np.ndarray]
+) -> tuple[list[tuple[np.ndarray, np.ndarray]], dict[tuple, list[int]]]:
+    """Every instance's reused and new samples (B_i, N_i, d_i) and rewards (B_i, N_i), and the alike groups.
+
+    A group's key: M-step, ``epsilon``, ``cov_share`` and the samples' shape ``(N, d)``.
+    """
+    pooled = []
+    groups: dict[tuple, list[int]] = {}
+    for i, (reps, x, r) in enumerate(zip(instances, samples, rewards, strict=True)):
+        all_x = np.concatenate([reps.buffer_samples, x], axis=1)
+        if all_x.shape[1] < 2:
+            raise ValueError("REPS needs at least 2 samples per update (new plus reused)")
+        pooled.append((all_x, np.concatenate([reps.buffer_rewards, r], axis=1)))
+        groups.setdefault((reps.m_step, reps.epsilon, reps.cov_share, all_x.shape[1:]), []).append(i)
+    return pooled, groups
+
+
+def _shared_weights(
+    instances: Sequence[BatchREPS], rewards: list[np.ndarray], groups: dict[tuple, list[int]]
+) -> dict[tuple, Weights]:
+    """:func:`solve_temperature` of every group, one call for the groups with the same ``epsilon`` and ``N``.
+
+    Each run's weights are those of its own solve, bit for bit (the dual is solved run by run).
+    """
+    same: dict[tuple, list[tuple]] = {}
+    for key in groups:
+        same.setdefault((key[1], key[3][0]), []).append(key)
+    out: dict[tuple, Weights] = {}
+    for (epsilon, _), keys in same.items():
+        solved = solve_temperature(_stacked([rewards[i] for key in keys for i in groups[key]]), epsilon)
+        start = 0
+        for key in keys:
+            n = sum(instances[i].n_runs for i in groups[key])
+            out[key] = tuple(w[start : start + n] for w in solved)  # type: ignore[assignment]
+            start += n
+    return out
+
+
+def update_validated(
+    instances: Sequence[BatchREPS],
+    samples: Sequence[np.ndarray],
+    rewards: Sequence[np.ndarray],
+    *,
+    kl: bool = True,
 ) -> list[BatchREPSUpdate]:
     """Update several :class:`BatchREPS` from their new samples, those alike in one M-step call.
 
@@ -628,9 +719,13 @@ def update_validated(
     the new distributions, the last ``reuse`` new samples are kept. The
     instances with the same M-step, ``epsilon``, ``cov_share``, dimension
     and number of samples are updated by one call of :func:`reps_step` or
-    :func:`weighted_ml_step` on their runs stacked; every step works run by
-    run, so each instance gets the result its own update gives, bit for
-    bit, at a fraction of the cost of many small calls.
+    :func:`weighted_ml_step` on their runs stacked, the sample weights of
+    all groups with the same ``epsilon`` and number of samples by one
+    :func:`solve_temperature`, and the Cholesky factors of a group's new
+    covariances (what the next proposal samples with) by one
+    ``numpy.linalg.cholesky``; every step works run by run, so each instance
+    gets the result its own update gives, bit for bit, at a fraction of the
+    cost of many small calls.
 
     Parameters
     ----------
@@ -639,6 +734,9 @@ def update_validated(
         Finite new samples of each instance (checked by the caller).
     rewards : sequence of numpy.ndarray, shapes (B_i, N_i)
         Their finite rewards.
+    kl : bool
+        Compute the ``"weighted_ml"`` diagnostics ``KL(new || old)`` (NaN if
+        not; ``"kl_split"`` always has them).
 
     Returns
     -------
@@ -650,35 +748,29 @@ def update_validated(
     ValueError
         Fewer than 2 samples (new plus reused) for an instance.
     """
-    pooled = []
-    groups: dict[tuple, list[int]] = {}
-    for i, (reps, x, r) in enumerate(zip(instances, samples, rewards, strict=True)):
-        all_x = np.concatenate([reps.buffer_samples, x], axis=1)
-        if all_x.shape[1] < 2:
-            raise ValueError("REPS needs at least 2 samples per update (new plus reused)")
-        pooled.append((all_x, np.concatenate([reps.buffer_rewards, r], axis=1)))
-        groups.setdefault((reps.m_step, reps.epsilon, reps.cov_share, all_x.shape[1:]), []).append(i)
+    pooled, groups = _pool(instances, samples, rewards)
+    weights = _shared_weights(instances, [r for _, r in pooled], groups)
     results: list[BatchREPSUpdate] = [None] * len(pooled)  # type: ignore[list-item]
-    for (m_step, epsilon, cov_share, _), members in groups.items():
+    factors: list[np.ndarray | None] = [None] * len(pooled)
+    for key, members in groups.items():
+        m_step, epsilon, cov_share, _ = key
         group = [instances[i] for i in members]
         mean, cov = _stacked([g.mean for g in group]), _stacked([g.cov for g in group])
         chol = _stacked([g.cholesky() for g in group])
         all_x, all_r = _stacked([pooled[i][0] for i in members]), _stacked([pooled[i][1] for i in members])
         if m_step == "weighted_ml":
-            floor = (
-                _stacked([np.broadcast_to(g.min_variance, g.mean.shape) for g in group])
-                if len(group) > 1
-                else group[0].min_variance
-            )
-            result = weighted_ml_step(mean, cov, chol, all_x, all_r, epsilon, floor)
+            floor = _stacked([np.broadcast_to(g.min_variance, g.mean.shape) for g in group])
+            result = weighted_ml_step(mean, cov, chol, all_x, all_r, epsilon, floor, weights[key], kl)
         else:
-            result = reps_step(mean, cov, chol, all_x, all_r, epsilon, cov_share)
+            result = reps_step(mean, cov, chol, all_x, all_r, epsilon, cov_share, weights[key])
+        new_chol = _cholesky_or_none(result.cov)
         start = 0
         for i, g in zip(members, group):
-            results[i] = result.rows(slice(start, start + g.n_runs))
+            rows = slice(start, start + g.n_runs)
+            results[i], factors[i] = result.rows(rows), None if new_chol is None else new_chol[rows]
             start += g.n_runs
-    for reps, x, r, result in zip(instances, samples, rewards, results):
-        reps._accept(result, x, r)
+    for reps, x, r, result, chol in zip(instances, samples, rewards, results, factors):
+        reps._accept(result, x, r, chol)
     return results
 
 

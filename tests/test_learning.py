@@ -282,3 +282,20 @@ def test_bad_inputs_raise_clear_errors():
     with pytest.raises(ValueError, match="2 generators"):
         batch.propose_batch(5, [rng])
     assert isinstance(prop, Proposal)
+
+
+@pytest.mark.parametrize("name", ["DL", "SL", "RSL-composed"])
+def test_normals_drawn_for_several_updates_at_once_propose_the_same_rollouts_bit_for_bit(name):
+    task = make_path_task("path_plane", n_steps=40)
+    one, chunked = (_strategies(n_steps=40, n_runs=2)[name] for _ in range(2))
+    rngs, chunk_rngs = ([np.random.default_rng(s) for s in (3, 4)] for _ in range(2))
+    ahead = np.stack([g.standard_normal((4, 6, chunked.n_params)) for g in chunk_rngs], axis=1)  # 4 updates
+    for k in range(4):
+        a, b = one.propose_batch(6, rngs), chunked.propose_normals(ahead[k])
+        for field in ("left", "right", "params"):
+            np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
+        one.update_batch(a, task.reward(a.left, a.right))
+        chunked.update_batch(b, task.reward(b.left, b.right))
+    assert all(g.bit_generator.state == h.bit_generator.state for g, h in zip(rngs, chunk_rngs))
+    with pytest.raises(ValueError, match="z must have shape"):
+        chunked.propose_normals(ahead[0, :1])

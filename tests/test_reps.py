@@ -5,8 +5,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from symlearn_ros import reps as reps_module
+from symlearn_ros import reps_kernels
 from symlearn_ros.gaussian import kl_gaussian
-from symlearn_ros.reps import REPS, BatchREPS, reps_step, solve_temperature
+from symlearn_ros.reps import REPS, BatchREPS, reps_step, solve_temperature, update_validated
 
 
 def _random_problem(rng: np.random.Generator, d: int, n: int):
@@ -224,3 +226,97 @@ def test_weighted_ml_state_round_trips_with_its_floor():
     np.testing.assert_array_equal(back.min_variance, reps.min_variance)
     a, b = reps.update(x[None, :3], r[None, :3]), back.update(x[None, :3], r[None, :3])
     np.testing.assert_array_equal(a.cov, b.cov)
+
+
+@pytest.mark.parametrize("b, n, d", [(1, 2, 1), (5, 20, 30), (3, 7, 38)])
+def test_compiled_covariance_kernels_are_the_numpy_expressions_bit_for_bit(b, n, d):
+    rng = np.random.default_rng(b * 100 + n + d)
+    centred = rng.normal(size=(b, n, d))
+    p = rng.dirichlet(np.ones(n), size=b)
+    scale, floor = 1.0 / (1.0 - np.sum(p * p, axis=1)), rng.uniform(1e-4, 1e-2, size=(b, d))
+    weighted = p[:, :, None] * centred
+    scatter = np.einsum("bnd,bne->bde", weighted, centred) * scale[:, None, None]  # the numpy reference
+    reference = 0.5 * (scatter + scatter.transpose(0, 2, 1)) + np.eye(d) * floor[:, None, :]
+    np.testing.assert_array_equal(reps_kernels.weighted_scatter(weighted, centred, scale, floor), reference)
+    a = rng.normal(size=(b, d, d))
+    cov, second, step = a @ a.transpose(0, 2, 1), np.matmul(weighted.transpose(0, 2, 1), weighted), rng.random(b)
+    c = step[:, None, None]
+    blend = (1.0 - c) * cov + c * second
+    np.testing.assert_array_equal(
+        reps_kernels.blend_symmetric(cov, second, step), 0.5 * (blend + blend.transpose(0, 2, 1))
+    )
+
+
+#: (M-step, runs, dim) of instances in several groups, as the Table I study's lockstep has them.
+GROUPED = [("kl_split", 3, 6), ("weighted_ml", 2, 6), ("kl_split", 2, 9), ("weighted_ml", 1, 4), ("kl_split", 2, 6)]
+
+
+def test_grouped_updates_with_shared_weights_are_each_instance_alone_bit_for_bit():
+    rng = np.random.default_rng(11)
+    problems = []
+    for m_step, runs, d in GROUPED:
+        draws = [_random_problem(rng, d, 12) for _ in range(runs)]
+        problems.append((m_step, *(np.stack([q[k] for q in draws]) for k in range(4))))
+
+    def make(m_step, mean, cov):
+        return BatchREPS(0.7, mean, cov, reuse=4, m_step=m_step, min_variance=1e-3)
+
+    together = [make(m, mean, cov) for m, mean, cov, _, _ in problems]
+    alone = [make(m, mean, cov) for m, mean, cov, _, _ in problems]
+    for step in range(3):  # the second and third updates reuse samples
+        x = [q[3] + 0.1 * step for q in problems]
+        r = [q[4] * (1 + step) for q in problems]
+        grouped = update_validated(together, x, r, kl=False)
+        for reps, xi, ri, res, (m_step, *_) in zip(alone, x, r, grouped, problems):
+            own = reps.update(xi, ri)
+            np.testing.assert_array_equal(res.mean, own.mean)
+            np.testing.assert_array_equal(res.cov, own.cov)
+            np.testing.assert_array_equal(res.eta, own.eta)
+            assert np.all(np.isnan(res.kl)) if m_step == "weighted_ml" else np.array_equal(res.kl, own.kl)
+
+
+def test_grouped_updates_leave_each_instance_the_cholesky_factors_of_its_own_covariance_bit_for_bit():
+    rng = np.random.default_rng(12)
+    instances, x, r = [], [], []
+    for m_step, runs, d in GROUPED:
+        draws = [_random_problem(rng, d, 12) for _ in range(runs)]
+        mean, cov, samples, rewards = (np.stack([q[k] for q in draws]) for k in range(4))
+        instances.append(BatchREPS(0.7, mean, cov, reuse=4, m_step=m_step, min_variance=1e-3))
+        x.append(samples)
+        r.append(rewards)
+    update_validated(instances, x, r)
+    for reps in instances:
+        cached = reps.cholesky()  # computed for the whole group in update_validated
+        reps._chol = None
+        np.testing.assert_array_equal(cached, reps.cholesky())
+    not_positive_definite = np.stack([np.eye(3), -np.eye(3)])
+    assert reps_module._cholesky_or_none(not_positive_definite) is None  # left to BatchREPS.cholesky's error
+
+
+def _numpy_cov_step(lam: np.ndarray, dim: int, bound: float) -> np.ndarray:
+    """The covariance step search as plain numpy (the reference of the compiled bisection)."""
+    grid, n_runs = reps_module.ALPHA_GRID, lam.shape[0]
+    lo, hi = np.zeros(n_runs), np.ones(n_runs)
+    frac = np.linspace(0.0, 1.0, grid)
+    for _ in range(reps_module.ALPHA_LEVELS):
+        span = hi - lo
+        first, last = np.ones(n_runs, dtype=int), np.full(n_runs, grid)
+        while np.any(first < last):
+            mid = (first + last) // 2
+            bad = reps_module._cov_kl(lo + span * frac[np.minimum(mid, grid - 1)], lam, dim) > bound
+            active = first < last
+            last = np.where(active & bad, mid, last)
+            first = np.where(active & ~bad, mid + 1, first)
+        lo_new, hi_new = lo + span * frac[first - 1], lo + span * frac[np.minimum(first, grid - 1)]
+        lo, hi = lo_new, np.where(first < grid, hi_new, lo_new)
+    return lo
+
+
+def test_compiled_covariance_step_search_is_the_numpy_search_bit_for_bit():
+    rng = np.random.default_rng(21)
+    for _ in range(200):
+        runs, rank = rng.integers(1, 120), rng.integers(1, 25)
+        dim = rank + rng.integers(0, 15)
+        lam = rng.exponential(rng.uniform(0.01, 20), size=(runs, rank)) * (rng.random((runs, rank)) > 0.1)
+        bound = rng.uniform(1e-3, 0.5)
+        np.testing.assert_array_equal(reps_module._largest_cov_step(lam, dim, bound), _numpy_cov_step(lam, dim, bound))

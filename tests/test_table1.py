@@ -18,6 +18,7 @@ from symlearn_ros.experiments.path_tasks import (
     perturb_surface,
     project_onto,
 )
+from symlearn_ros.experiments.study import seeded_rng
 from symlearn_ros.surfaces import ComposedSymmetry, Cylinder, Plane, Sphere
 
 
@@ -149,6 +150,21 @@ def test_study_is_deterministic_and_independent_of_the_worker_count():
     assert np.all(plane_dl.policy < 0)
 
 
+def test_lockstep_groups_keep_a_scenario_together_and_give_each_job_its_own_bits():
+    jobs = SMALL.jobs()
+    groups = table1.job_groups(jobs, 2)
+    assert sorted(j for g in groups for j in g) == sorted(jobs)
+    assert all(
+        len({key for key, _, _ in g} & {key for key, _, _ in other}) == 0 for g, other in zip(groups, groups[1:])
+    )
+    scenarios = {key: table1.build_scenario(SMALL, key) for key in SMALL.scenarios}
+    lockstep = table1.run_jobs(SMALL, [(scenarios[k], method, m) for k, method, m in groups[0]])
+    for (key, method, m_step), r in zip(groups[0], lockstep):  # the reference: the job learned on its own
+        alone = table1.run_jobs(SMALL, [(scenarios[key], method, m_step)])[0]
+        np.testing.assert_array_equal(r.policy, alone.policy)
+        np.testing.assert_array_equal(r.rollout, alone.rollout)
+
+
 def test_cli_writes_the_table_json_and_plots(tmp_path):
     code = table1.main(
         [
@@ -268,3 +284,15 @@ def test_paper_claims_restate_each_claim_with_its_p_values():
     )
     assert by[("sphere_known vs sphere_unknown", "SL (known) > RSL (unknown)", (10, 50, 100))] == "yes"
     assert all(len(r["p"]) == len(r["at"]) and all(0.0 <= p <= 1.0 for p in r["p"]) for r in rows)
+
+
+def test_a_job_draws_its_exploration_noise_in_chunks_as_one_draw_per_update():
+    config = replace(SMALL, updates=table1.DRAW_CHUNK + 3)  # a full chunk and a partial one
+    scenario = table1.build_scenario(config, "valve_unknown")
+    run = table1._JobRun(config, scenario, "RSL", "kl_split")
+    reference = [seeded_rng(config.seed, table1.LEARN_STREAM, 7, 2, i) for i in range(config.seeds)]
+    for k in range(config.updates):
+        z = run.normals(k)
+        assert z.flags.c_contiguous
+        np.testing.assert_array_equal(z, np.stack([g.standard_normal(z.shape[1:]) for g in reference]))
+    assert all(g.bit_generator.state == h.bit_generator.state for g, h in zip(run.rngs, reference))

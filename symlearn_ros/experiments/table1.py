@@ -78,6 +78,8 @@ TASKS = tuple(dict.fromkeys(task for task, _ in SCENARIOS.values()))
 METHODS = {True: ("DL", "SL"), False: ("DL", "RSL")}
 #: Line style of each M-step in the reward plots.
 M_STEP_STYLES = {"kl_split": "-", "weighted_ml": "--"}
+#: Margins of a scenario's reward plot (fixed: ``tight_layout`` took a third of the plots' time).
+REWARDS_MARGINS = {"left": 0.11, "right": 0.98, "bottom": 0.12, "top": 0.93}
 #: Significance level at which table1.md says whether a claim holds.
 ALPHA = 0.05
 #: Updates at which Table I reports the rewards.
@@ -86,6 +88,8 @@ AT = (0, 10, 50, 100, 200, 500)
 DEMO_STREAM, PERTURB_STREAM, LEARN_STREAM = 1, 2, 3
 #: Updates between two progress messages of a job.
 PROGRESS_EVERY = 10
+#: Updates whose exploration noise a job draws at once (:meth:`_JobRun.normals`; the same numbers).
+DRAW_CHUNK = 50
 #: Exploration variance added to the fitted ProMPs' weight covariance [m²]
 #: (``ProMP(min_variance=...)``): 2 cm standard deviation per weight.
 DEFAULT_EXPLORATION = EXPLORATION
@@ -267,6 +271,22 @@ class _JobRun:
         self.rollout = np.empty((config.updates, config.seeds))
         self.start_left, self.start_right = self.strategy.mean_trajectories_batch()
         self.policy[0] = self.reward(self.start_left, self.start_right, *self.targets)
+        self._normals = np.empty((0, config.seeds, config.rollouts, self.strategy.n_params))
+        self._rollouts, self._updates = config.rollouts, config.updates
+
+    def normals(self, k: int) -> np.ndarray:
+        """The standard normal draws (B, R, n_params) of update ``k`` (0, 1, 2, ... in turn).
+
+        Each run's generator draws those of :data:`DRAW_CHUNK` updates in one
+        call: ``standard_normal((k, R, n))`` fills in order, so these are the
+        numbers of one ``propose_batch`` draw per update, bit for bit.
+        """
+        j = k % DRAW_CHUNK
+        if j == 0:
+            chunk = min(DRAW_CHUNK, self._updates - k)
+            shape = (chunk, self._rollouts, self.strategy.n_params)
+            self._normals = np.stack([rng.standard_normal(shape) for rng in self.rngs], axis=1)  # (chunk, B, R, n)
+        return self._normals[j]
 
     def result(self, seconds: float) -> JobResult:
         final_left, final_right = self.strategy.mean_trajectories_batch()
@@ -303,9 +323,9 @@ def run_jobs(config: Config, jobs: Sequence[tuple[Scenario, str, str]]) -> list[
     strategies = [run.strategy for run in runs]
     tic = time.perf_counter()
     for k in range(config.updates):
-        proposals = [run.strategy.propose_batch(config.rollouts, run.rngs) for run in runs]
+        proposals = [run.strategy.propose_normals(run.normals(k)) for run in runs]
         rewards = [run.reward(p.left, p.right, *run.per_rollout) for run, p in zip(runs, proposals)]
-        update_batches(strategies, proposals, rewards)
+        update_batches(strategies, proposals, rewards, kl=False)  # the study reports no KL
         for run, r in zip(runs, rewards):
             run.rollout[k] = r.mean(axis=1)
             run.policy[k + 1] = run.reward(*run.strategy.mean_trajectories_batch(), *run.targets)
@@ -350,15 +370,20 @@ def _drain(messages: mp.Queue[int] | None, bar) -> None:
 
 
 def job_groups(jobs: Sequence[tuple[str, str, str]], n: int) -> list[list[tuple[str, str, str]]]:
-    """``jobs`` in ``min(n, len(jobs))`` contiguous groups of near-equal size, the first ones larger.
+    """``jobs`` in ``min(n, len(jobs))`` groups of near-equal size, the first ones larger, scenario by scenario.
 
-    :meth:`Config.jobs` lists them M-step by M-step, so jobs that share REPS
-    calls in :func:`run_jobs` (the same M-step) tend to share a group.
+    The jobs are ordered by scenario (stably: within a scenario as in ``jobs``)
+    and split into contiguous groups, so a group holds every M-step of its
+    scenarios: the M-steps cost differently per update (``kl_split``'s
+    step-size search against ``weighted_ml``'s one pass), and a group of
+    one M-step's jobs would wait for the other.
     """
-    count = min(n, len(jobs))
-    size, extra = divmod(len(jobs), count)
+    order = list(dict.fromkeys(key for key, _, _ in jobs))
+    ordered = sorted(jobs, key=lambda job: order.index(job[0]))
+    count = min(n, len(ordered))
+    size, extra = divmod(len(ordered), count)
     bounds = np.cumsum([0] + [size + (i < extra) for i in range(count)])
-    return [list(jobs[a:b]) for a, b in zip(bounds[:-1], bounds[1:])]
+    return [list(ordered[a:b]) for a, b in zip(bounds[:-1], bounds[1:])]
 
 
 def run_study(config: Config, workers: int = 2, progress: bool = True, ray: str | None = None) -> StudyResult:
@@ -404,7 +429,8 @@ def run_study(config: Config, workers: int = 2, progress: bool = True, ray: str 
                 else:
                     del pending[f]
             _drain(messages, bar)
-        results = [r for f in futures for r in f.result()]
+        learned = {(r.key, r.method, r.m_step): r for f in futures for r in f.result()}
+        results = [learned[job] for job in jobs]
     bar.n = bar.total
     bar.close()
     return StudyResult(results, scenarios)
@@ -860,11 +886,13 @@ def _scenario_plots(
     """``rewards_<key>.png`` (every M-step of ``by_m_step``) and ``trajectories_<key>.png`` (its first M-step)."""
     plt = study.pyplot()
     fig, ax = plt.subplots(figsize=(6, 4))
+    fig.subplots_adjust(**REWARDS_MARGINS)
     _plot_rewards(ax, key, by_m_step, paper)
-    rewards = study.save_figure(fig, out / f"rewards_{key}.png", 120)
+    rewards = study.save_figure(fig, out / f"rewards_{key}.png", 120, tight=False)
     fig = plt.figure(figsize=(11, 5))
+    fig.subplots_adjust(left=0.0, right=0.97, bottom=0.02, top=0.95, wspace=0.05)
     _plot_trajectories(fig, key, scenario, next(iter(by_m_step.values())))
-    return [rewards, study.save_figure(fig, out / f"trajectories_{key}.png", 120)]
+    return [rewards, study.save_figure(fig, out / f"trajectories_{key}.png", 120, tight=False)]
 
 
 def _overview_plot(out: Path, by_scenario: dict[str, dict[str, dict[str, JobResult]]], paper: dict) -> Path:
@@ -873,12 +901,17 @@ def _overview_plot(out: Path, by_scenario: dict[str, dict[str, dict[str, JobResu
     n = len(by_scenario)
     cols = min(4, n)
     rows = int(np.ceil(n / cols))
-    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.4 * rows), squeeze=False)
+    width, height = 4.2 * cols, 3.4 * rows
+    fig, axes = plt.subplots(rows, cols, figsize=(width, height), squeeze=False)
+    # Margins in inches (tick labels, axis labels, titles): 0.75 left, 0.1 right, 0.5 bottom, 0.3 top.
+    fig.subplots_adjust(
+        left=0.75 / width, right=1 - 0.1 / width, bottom=0.5 / height, top=1 - 0.3 / height, wspace=0.3, hspace=0.35
+    )
     for ax, (key, by_m_step) in zip(axes.flat, by_scenario.items()):
         _plot_rewards(ax, key, by_m_step, paper.get(key, {}))
     for ax in list(axes.flat)[n:]:
         ax.axis("off")
-    return study.save_figure(fig, out / "rewards_all.png", 110)
+    return study.save_figure(fig, out / "rewards_all.png", 110, tight=False)
 
 
 def write_plots(out: Path, config: Config, result: StudyResult, paper: dict, workers: int = 2) -> list[Path]:
