@@ -33,6 +33,8 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
+from functools import cache
+from types import ModuleType
 
 import numpy as np
 from scipy.linalg.lapack import dtrtrs
@@ -152,10 +154,22 @@ def check_m_step(m_step: object) -> str:
     return str(m_step)
 
 
-def reps_kernels():
-    """:mod:`symlearn_ros.reps_kernels`, imported at the first M-step (numba's import is not free)."""
+@cache
+def load_kernels() -> ModuleType:
+    """:mod:`symlearn_ros.reps_kernels`, loaded once per process: imported and each kernel called on tiny inputs.
+
+    The first call imports numba and reads the compiled kernels from numba's
+    on-disk cache (``make setup`` writes it; without it they are compiled,
+    which takes longer but gives the same results); later calls return the
+    module at once. A process that will learn calls it when it starts, before
+    it says it is ready (the learner node, a :class:`~symlearn_ros.run.LearningRun`,
+    the Table I workers), so that its first update does not pay for it; an
+    M-step that runs first loads them itself. Importing this module does not
+    import numba.
+    """
     from symlearn_ros import reps_kernels as kernels
 
+    kernels.warm_up()
     return kernels
 
 
@@ -300,7 +314,7 @@ def _largest_cov_step(lam: np.ndarray, dim: int, bound: float) -> np.ndarray:
     lo, hi = np.zeros(n_runs), np.ones(n_runs)
     frac = np.linspace(0.0, 1.0, ALPHA_GRID)
     excess = lam.sum(axis=1) - dim  # tr(L^-1 S L^-T) - d
-    bisection = reps_kernels().cov_step_bisection
+    bisection = load_kernels().cov_step_bisection
     with np.errstate(divide="ignore", invalid="ignore"):
         for _ in range(ALPHA_LEVELS):
             span = hi - lo  # grid point i: lo + span * frac[i]; point 0 (lo) is feasible
@@ -376,7 +390,7 @@ def reps_step(
     kl_cov = _cov_kl(cov_step, lam, d)
     kl_mean = 0.5 * mean_step**2 * b2
     # 0.5 (A + A^T), A = (1 - c) cov + c W^T W: one compiled pass, the numpy expression's bits.
-    new_cov = reps_kernels().blend_symmetric(cov, np.matmul(weighted.transpose(0, 2, 1), weighted), cov_step)
+    new_cov = load_kernels().blend_symmetric(cov, np.matmul(weighted.transpose(0, 2, 1), weighted), cov_step)
     return BatchREPSUpdate(
         mean=mean + mean_step[:, None] * delta,
         cov=new_cov,
@@ -466,8 +480,8 @@ def weighted_ml_step(
     unbiased = 1.0 - np.sum(p * p, axis=1)
     scale = np.where(unbiased > 1e-12, 1.0 / np.maximum(unbiased, 1e-12), 0.0)
     # 0.5 (S + S^T) + diag(min_variance), S = scale sum_n (p_n c_n) c_n^T summed over n in order (einsum's bits).
-    floor = np.ascontiguousarray(np.broadcast_to(min_variance, mean.shape))  # per run
-    new_cov = reps_kernels().weighted_scatter(p[:, :, None] * centred, centred, scale, floor)
+    floor = np.array(np.broadcast_to(min_variance, mean.shape), order="C")  # per run; writable: the type warmed up
+    new_cov = load_kernels().weighted_scatter(p[:, :, None] * centred, centred, scale, floor)
     kl_mean, kl_cov = _kl_terms(new_mean, new_cov, mean, chol) if kl else (np.full(mean.shape[0], np.nan),) * 2
     ones = np.ones(mean.shape[0])
     return BatchREPSUpdate(

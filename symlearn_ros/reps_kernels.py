@@ -10,7 +10,8 @@ the results are the same bits; ``tests/test_reps.py`` compares them with the
 numpy expressions. They replace many passes over ``(B, d, d)`` temporaries
 by one. :func:`cov_step_bisection` is the bookkeeping of the covariance
 step search (its logarithms stay numpy's). Compiled code is cached on disk (``cache=True``, in ``__pycache__``
-beside this file); ``python -m symlearn_ros.reps_kernels`` warms the cache.
+beside this file); ``python -m symlearn_ros.reps_kernels`` (``make setup``) warms the cache,
+:func:`symlearn_ros.reps.load_kernels` loads them in a process that learns.
 """
 
 from __future__ import annotations
@@ -145,7 +146,14 @@ def cov_step_bisection(
 
 
 def warm_up() -> None:
-    """Compile (or load from the on-disk cache) every kernel."""
+    """Compile (or load from the on-disk cache) every kernel, for the argument types the M-steps pass.
+
+    C-contiguous writable float64 arrays and int64 indices: an M-step that
+    passed another type (a read-only view, another layout) would compile it
+    at that call; ``tests/test_reps.py`` learns with both M-steps after this
+    and checks that nothing more was compiled. Call it through
+    :func:`symlearn_ros.reps.load_kernels` (once per process).
+    """
     x = np.ones((1, 2, 2))
     weighted_scatter(x, x, np.ones(1), np.ones((1, 2)))
     blend_symmetric(x, x, np.ones(1))

@@ -51,6 +51,7 @@ from symlearn_ros.estimation import (
 )
 from symlearn_ros.learning import STRATEGIES, Proposal, Strategy, demonstrated_start, make_strategy
 from symlearn_ros.promp import ProMP
+from symlearn_ros.reps import load_kernels
 from symlearn_ros.storage import confined_path, safe_name, write_json_atomic
 from symlearn_ros.surfaces import Surface, surface_from_params
 from symlearn_ros.tasks import TaskSpec, check_task, task_spec
@@ -234,6 +235,7 @@ class LearningRun:
         self.rng = rng
         self.config = RunConfig(**state["config"])
         self.spec = task_spec(self.config.task)
+        load_kernels()  # the M-step kernels now: a resumed run's first update takes as long as the next ones
 
     # ------------------------------------------------------------ create
     @classmethod

@@ -1,5 +1,12 @@
 """Episodic REPS (eq. 9): the dual, the KL bound, convergence, reuse and input checks."""
 
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -9,6 +16,8 @@ from symlearn_ros import reps as reps_module
 from symlearn_ros import reps_kernels
 from symlearn_ros.gaussian import kl_gaussian
 from symlearn_ros.reps import REPS, BatchREPS, reps_step, solve_temperature, update_validated
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def _random_problem(rng: np.random.Generator, d: int, n: int):
@@ -320,3 +329,62 @@ def test_compiled_covariance_step_search_is_the_numpy_search_bit_for_bit():
         lam = rng.exponential(rng.uniform(0.01, 20), size=(runs, rank)) * (rng.random((runs, rank)) > 0.1)
         bound = rng.uniform(1e-3, 0.5)
         np.testing.assert_array_equal(reps_module._largest_cov_step(lam, dim, bound), _numpy_cov_step(lam, dim, bound))
+
+
+#: A process that loads the kernels, then learns with both M-steps (single runs, batches, DL/SL/RSL, a checkpoint
+#: round trip); prints how each kernel was loaded and whether learning needed a type the warm-up had not loaded.
+LOADER = textwrap.dedent(
+    """
+    import sys
+    import numpy as np
+    from symlearn_ros.experiments.path_tasks import make_path_task
+    from symlearn_ros.learning import Strategy, make_strategy
+    from symlearn_ros.promp import ProMP
+    from symlearn_ros.reps import REPS, BatchREPS, load_kernels
+    from symlearn_ros.surfaces import Plane
+
+    kernels = load_kernels()
+    dispatchers = [kernels.weighted_scatter, kernels.blend_symmetric, kernels.cov_step_bisection]
+    loaded = [list(f.signatures) for f in dispatchers]
+    hits = all(f.stats.cache_hits for f in dispatchers)
+    misses = any(f.stats.cache_misses for f in dispatchers)
+    print("hits", hits, "misses", misses)
+    rng = np.random.default_rng(0)
+    for m_step in ("kl_split", "weighted_ml"):
+        single = REPS(0.5, mean=np.zeros(5), cov=np.eye(5), reuse=3, m_step=m_step, min_variance=1e-3)
+        batch = BatchREPS(0.5, np.zeros((3, 5)), np.tile(np.eye(5), (3, 1, 1)), m_step=m_step, min_variance=[1e-3] * 5)
+        for _ in range(2):
+            x = rng.normal(size=(3, 8, 5))
+            single.update(x[0], -np.sum(x[0] ** 2, axis=1))
+            batch.update(x, -np.sum(x**2, axis=2))
+        task = make_path_task("path_plane", n_steps=40)
+        left, right = (ProMP(10, 0.02, min_variance=4e-4).fit(d) for d in task.demos(5, rng))
+        plane = Plane([0.0, 1.0, 0.05], -0.01)
+        for name, extra in (("DL", (right,)), ("SL", (None, plane)), ("RSL", (None, plane, 1e-4 * np.eye(4)))):
+            strategy = make_strategy(name, left, *extra, m_step=m_step, n_steps=40, n_runs=2)
+            for _ in range(2):
+                proposal = strategy.propose_batch(6, [np.random.default_rng(s) for s in (1, 2)])
+                strategy.update_batch(proposal, task.reward(proposal.left, proposal.right))
+            strategy = Strategy.load(strategy.save(f"{sys.argv[1]}/{name}_{m_step}.npz"))
+            proposal = strategy.propose_batch(6, [np.random.default_rng(s) for s in (1, 2)])
+            strategy.update_batch(proposal, task.reward(proposal.left, proposal.right))
+    print("new types", [list(f.signatures) for f in dispatchers] != loaded)
+    """
+)
+
+
+def test_kernels_load_from_the_disk_cache_the_setup_writes_and_compile_without_it(tmp_path):
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba"), "PYTHONPATH": str(ROOT)}
+
+    def python(*args: str) -> str:
+        done = subprocess.run([sys.executable, *args], env=env, capture_output=True, text=True, timeout=240)
+        assert done.returncode == 0, done.stderr
+        return done.stdout
+
+    script = tmp_path / "loader.py"
+    script.write_text(LOADER)
+    # No cache (a fresh clone before `make setup`): compiled, and it learns.
+    assert python(str(script), str(tmp_path)).splitlines() == ["hits False misses True", "new types False"]
+    shutil.rmtree(tmp_path / "numba")
+    python("-m", "symlearn_ros.reps_kernels")  # what `make setup` runs
+    assert python(str(script), str(tmp_path)).splitlines() == ["hits True misses False", "new types False"]

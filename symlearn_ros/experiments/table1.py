@@ -57,7 +57,7 @@ from symlearn_ros.experiments.path_tasks import (
 from symlearn_ros.experiments.study import COLORS, Setup, load_paper_tables, seeded_rng
 from symlearn_ros.learning import DEFAULT_EPSILON, DEFAULT_REUSE, make_strategy, update_batches
 from symlearn_ros.markdown import markdown_table
-from symlearn_ros.reps import DEFAULT_COV_SHARE, M_STEPS, check_m_step
+from symlearn_ros.reps import DEFAULT_COV_SHARE, M_STEPS, check_m_step, load_kernels
 from symlearn_ros.surfaces import surface_from_params
 from symlearn_ros.validation import positive_int
 
@@ -235,8 +235,10 @@ _PROGRESS: mp.Queue[int] | None = None
 
 
 def _init_worker(progress: mp.Queue[int] | None) -> None:
+    """Set up a study worker: its progress queue, and the M-step kernels loaded before its first job."""
     global _PROGRESS
     _PROGRESS = progress
+    load_kernels()
 
 
 class _JobRun:

@@ -46,6 +46,7 @@ from symlearn_ros.nodes.demo_source import demo_source
 from symlearn_ros.nodes.markers import path_markers, surface_markers
 from symlearn_ros.nodes.rollout_backend import RosRolloutBackend
 from symlearn_ros.nodes.rt_loop import ClockFollower
+from symlearn_ros.reps import load_kernels
 from symlearn_ros.robot.model import COMMAND_MARGIN, DualArmModel, find_robot_dir
 from symlearn_ros.robot_names import robot_name
 from symlearn_ros.rollout_dispatch import RolloutDispatcher
@@ -222,6 +223,7 @@ class Learner(Node):
             self._resume_timer = self.create_timer(
                 0.1, lambda: self._resume(resume), callback_group=group, clock=Clock(clock_type=ClockType.STEADY_TIME)
             )
+        load_kernels()  # numba's import and cache read now, not inside the first run's first update
         self.get_logger().info(f"learner ready; runs go to {self.runs_dir}")
 
     def _resume(self, run_id: str) -> None:
