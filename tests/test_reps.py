@@ -1,12 +1,23 @@
 """Episodic REPS (eq. 9): the dual, the KL bound, convergence, reuse and input checks."""
 
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from symlearn_ros import reps as reps_module
+from symlearn_ros import reps_kernels
 from symlearn_ros.gaussian import kl_gaussian
-from symlearn_ros.reps import REPS, BatchREPS, reps_step, solve_temperature
+from symlearn_ros.reps import REPS, BatchREPS, reps_step, solve_temperature, update_validated
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def _random_problem(rng: np.random.Generator, d: int, n: int):
@@ -224,3 +235,156 @@ def test_weighted_ml_state_round_trips_with_its_floor():
     np.testing.assert_array_equal(back.min_variance, reps.min_variance)
     a, b = reps.update(x[None, :3], r[None, :3]), back.update(x[None, :3], r[None, :3])
     np.testing.assert_array_equal(a.cov, b.cov)
+
+
+@pytest.mark.parametrize("b, n, d", [(1, 2, 1), (5, 20, 30), (3, 7, 38)])
+def test_compiled_covariance_kernels_are_the_numpy_expressions_bit_for_bit(b, n, d):
+    rng = np.random.default_rng(b * 100 + n + d)
+    centred = rng.normal(size=(b, n, d))
+    p = rng.dirichlet(np.ones(n), size=b)
+    scale, floor = 1.0 / (1.0 - np.sum(p * p, axis=1)), rng.uniform(1e-4, 1e-2, size=(b, d))
+    weighted = p[:, :, None] * centred
+    scatter = np.einsum("bnd,bne->bde", weighted, centred) * scale[:, None, None]  # the numpy reference
+    reference = 0.5 * (scatter + scatter.transpose(0, 2, 1)) + np.eye(d) * floor[:, None, :]
+    np.testing.assert_array_equal(reps_kernels.weighted_scatter(weighted, centred, scale, floor), reference)
+    a = rng.normal(size=(b, d, d))
+    cov, second, step = a @ a.transpose(0, 2, 1), np.matmul(weighted.transpose(0, 2, 1), weighted), rng.random(b)
+    c = step[:, None, None]
+    blend = (1.0 - c) * cov + c * second
+    np.testing.assert_array_equal(
+        reps_kernels.blend_symmetric(cov, second, step), 0.5 * (blend + blend.transpose(0, 2, 1))
+    )
+
+
+#: (M-step, runs, dim) of instances in several groups, as the Table I study's lockstep has them.
+GROUPED = [("kl_split", 3, 6), ("weighted_ml", 2, 6), ("kl_split", 2, 9), ("weighted_ml", 1, 4), ("kl_split", 2, 6)]
+
+
+def test_grouped_updates_with_shared_weights_are_each_instance_alone_bit_for_bit():
+    rng = np.random.default_rng(11)
+    problems = []
+    for m_step, runs, d in GROUPED:
+        draws = [_random_problem(rng, d, 12) for _ in range(runs)]
+        problems.append((m_step, *(np.stack([q[k] for q in draws]) for k in range(4))))
+
+    def make(m_step, mean, cov):
+        return BatchREPS(0.7, mean, cov, reuse=4, m_step=m_step, min_variance=1e-3)
+
+    together = [make(m, mean, cov) for m, mean, cov, _, _ in problems]
+    alone = [make(m, mean, cov) for m, mean, cov, _, _ in problems]
+    for step in range(3):  # the second and third updates reuse samples
+        x = [q[3] + 0.1 * step for q in problems]
+        r = [q[4] * (1 + step) for q in problems]
+        grouped = update_validated(together, x, r, kl=False)
+        for reps, xi, ri, res, (m_step, *_) in zip(alone, x, r, grouped, problems):
+            own = reps.update(xi, ri)
+            np.testing.assert_array_equal(res.mean, own.mean)
+            np.testing.assert_array_equal(res.cov, own.cov)
+            np.testing.assert_array_equal(res.eta, own.eta)
+            assert np.all(np.isnan(res.kl)) if m_step == "weighted_ml" else np.array_equal(res.kl, own.kl)
+
+
+def test_grouped_updates_leave_each_instance_the_cholesky_factors_of_its_own_covariance_bit_for_bit():
+    rng = np.random.default_rng(12)
+    instances, x, r = [], [], []
+    for m_step, runs, d in GROUPED:
+        draws = [_random_problem(rng, d, 12) for _ in range(runs)]
+        mean, cov, samples, rewards = (np.stack([q[k] for q in draws]) for k in range(4))
+        instances.append(BatchREPS(0.7, mean, cov, reuse=4, m_step=m_step, min_variance=1e-3))
+        x.append(samples)
+        r.append(rewards)
+    update_validated(instances, x, r)
+    for reps in instances:
+        cached = reps.cholesky()  # computed for the whole group in update_validated
+        reps._chol = None
+        np.testing.assert_array_equal(cached, reps.cholesky())
+    not_positive_definite = np.stack([np.eye(3), -np.eye(3)])
+    assert reps_module._cholesky_or_none(not_positive_definite) is None  # left to BatchREPS.cholesky's error
+
+
+def _numpy_cov_step(lam: np.ndarray, dim: int, bound: float) -> np.ndarray:
+    """The covariance step search as plain numpy (the reference of the compiled bisection)."""
+    grid, n_runs = reps_module.ALPHA_GRID, lam.shape[0]
+    lo, hi = np.zeros(n_runs), np.ones(n_runs)
+    frac = np.linspace(0.0, 1.0, grid)
+    for _ in range(reps_module.ALPHA_LEVELS):
+        span = hi - lo
+        first, last = np.ones(n_runs, dtype=int), np.full(n_runs, grid)
+        while np.any(first < last):
+            mid = (first + last) // 2
+            bad = reps_module._cov_kl(lo + span * frac[np.minimum(mid, grid - 1)], lam, dim) > bound
+            active = first < last
+            last = np.where(active & bad, mid, last)
+            first = np.where(active & ~bad, mid + 1, first)
+        lo_new, hi_new = lo + span * frac[first - 1], lo + span * frac[np.minimum(first, grid - 1)]
+        lo, hi = lo_new, np.where(first < grid, hi_new, lo_new)
+    return lo
+
+
+def test_compiled_covariance_step_search_is_the_numpy_search_bit_for_bit():
+    rng = np.random.default_rng(21)
+    for _ in range(200):
+        runs, rank = rng.integers(1, 120), rng.integers(1, 25)
+        dim = rank + rng.integers(0, 15)
+        lam = rng.exponential(rng.uniform(0.01, 20), size=(runs, rank)) * (rng.random((runs, rank)) > 0.1)
+        bound = rng.uniform(1e-3, 0.5)
+        np.testing.assert_array_equal(reps_module._largest_cov_step(lam, dim, bound), _numpy_cov_step(lam, dim, bound))
+
+
+#: A process that loads the kernels, then learns with both M-steps (single runs, batches, DL/SL/RSL, a checkpoint
+#: round trip); prints how each kernel was loaded and whether learning needed a type the warm-up had not loaded.
+LOADER = textwrap.dedent(
+    """
+    import sys
+    import numpy as np
+    from symlearn_ros.experiments.path_tasks import make_path_task
+    from symlearn_ros.learning import Strategy, make_strategy
+    from symlearn_ros.promp import ProMP
+    from symlearn_ros.reps import REPS, BatchREPS, load_kernels
+    from symlearn_ros.surfaces import Plane
+
+    kernels = load_kernels()
+    dispatchers = [kernels.weighted_scatter, kernels.blend_symmetric, kernels.cov_step_bisection]
+    loaded = [list(f.signatures) for f in dispatchers]
+    hits = all(f.stats.cache_hits for f in dispatchers)
+    misses = any(f.stats.cache_misses for f in dispatchers)
+    print("hits", hits, "misses", misses)
+    rng = np.random.default_rng(0)
+    for m_step in ("kl_split", "weighted_ml"):
+        single = REPS(0.5, mean=np.zeros(5), cov=np.eye(5), reuse=3, m_step=m_step, min_variance=1e-3)
+        batch = BatchREPS(0.5, np.zeros((3, 5)), np.tile(np.eye(5), (3, 1, 1)), m_step=m_step, min_variance=[1e-3] * 5)
+        for _ in range(2):
+            x = rng.normal(size=(3, 8, 5))
+            single.update(x[0], -np.sum(x[0] ** 2, axis=1))
+            batch.update(x, -np.sum(x**2, axis=2))
+        task = make_path_task("path_plane", n_steps=40)
+        left, right = (ProMP(10, 0.02, min_variance=4e-4).fit(d) for d in task.demos(5, rng))
+        plane = Plane([0.0, 1.0, 0.05], -0.01)
+        for name, extra in (("DL", (right,)), ("SL", (None, plane)), ("RSL", (None, plane, 1e-4 * np.eye(4)))):
+            strategy = make_strategy(name, left, *extra, m_step=m_step, n_steps=40, n_runs=2)
+            for _ in range(2):
+                proposal = strategy.propose_batch(6, [np.random.default_rng(s) for s in (1, 2)])
+                strategy.update_batch(proposal, task.reward(proposal.left, proposal.right))
+            strategy = Strategy.load(strategy.save(f"{sys.argv[1]}/{name}_{m_step}.npz"))
+            proposal = strategy.propose_batch(6, [np.random.default_rng(s) for s in (1, 2)])
+            strategy.update_batch(proposal, task.reward(proposal.left, proposal.right))
+    print("new types", [list(f.signatures) for f in dispatchers] != loaded)
+    """
+)
+
+
+def test_kernels_load_from_the_disk_cache_the_setup_writes_and_compile_without_it(tmp_path):
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba"), "PYTHONPATH": str(ROOT)}
+
+    def python(*args: str) -> str:
+        done = subprocess.run([sys.executable, *args], env=env, capture_output=True, text=True, timeout=240)
+        assert done.returncode == 0, done.stderr
+        return done.stdout
+
+    script = tmp_path / "loader.py"
+    script.write_text(LOADER)
+    # No cache (a fresh clone before `make setup`): compiled, and it learns.
+    assert python(str(script), str(tmp_path)).splitlines() == ["hits False misses True", "new types False"]
+    shutil.rmtree(tmp_path / "numba")
+    python("-m", "symlearn_ros.reps_kernels")  # what `make setup` runs
+    assert python(str(script), str(tmp_path)).splitlines() == ["hits True misses False", "new types False"]
