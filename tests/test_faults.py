@@ -25,6 +25,7 @@ from __future__ import annotations
 import json
 import os
 import random
+import re
 import signal
 import subprocess
 import sys
@@ -270,8 +271,12 @@ def test_learning_survives_a_dead_executor_a_frozen_evaluator_and_a_killed_learn
     feedback.wait_mid_rollout(set(feedback.progress))
     os.kill(evaluator.pid, signal.SIGSTOP)
     try:
+        # The learner gives up on it either way: no answer to its call, or (when the call comes after DDS
+        # dropped the stopped process from the graph, a lease later: a loaded machine's slow rollout) no service.
         wait_for(
-            lambda: "reward_evaluator/evaluate: no answer" in nodes.log_tail("learner", 400),
+            lambda: re.search(
+                r"reward_evaluator/evaluate(: no answer| is not available)", nodes.log_tail("learner", 400)
+            ),
             120,
             "the learner to time the evaluator out",
         )
