@@ -6,7 +6,11 @@ Run: ``PYTHONPATH=. .venv/bin/python benchmarks/bench_nodes.py [--updates 8 --ro
 Prints
 1. the lockstep real-time factor of sim_bridge + both arm executors at the
    500 Hz control rate, the CPU time per control step of each process and the
-   lockstep holds, with the arms alone and in the towel scene;
+   lockstep holds, with the arms alone and in the towel scene, for separate
+   processes and for the composed robot (``symlearn up --composed``: the three
+   nodes in one process; the CPU of its process and of each node's loop thread),
+   alternated ``--repeats`` times in one run, with the medians against issue 12's
+   targets (>= 6 arms alone, >= 4 towel scene);
 2. for typical ProMP rollouts of ``path_plane`` (sampled like the learner
    samples them): the wall and sim time of a rollout (IK + approach +
    execution + reward), the end-effector tracking RMS / max error per arm;
@@ -33,7 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from symlearn_ros.client import record_demos, run_learning, system_params
-from symlearn_ros.launcher import NodeSystem, use_ros_environment
+from symlearn_ros.launcher import COMPOSED_LABEL, NodeSystem, use_ros_environment
 from symlearn_ros.ros_domain import pick_domain_id
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
@@ -47,30 +51,107 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+#: The processes whose CPU the lockstep measurement reports (those of them the system has).
+LOCKSTEP_PROCESSES = ("sim_bridge", "left_arm_executor", "right_arm_executor", COMPOSED_LABEL)
+#: The kernel names of the control loops' threads (:func:`symlearn_ros.nodes.common.name_os_thread`), by node.
+LOOP_THREADS = {"sim_bridge": "sim_loop", "left_arm_executor": "left_control", "right_arm_executor": "right_control"}
+#: The lockstep's variants: (``NodeSystem.composed``, ``NodeSystem.composed_over_dds``) by name.
+LOCKSTEP_VARIANTS = {"separate": (False, False), "composed-dds": (True, True), "composed": (True, False)}
+#: Issue 12's lockstep targets at 500 Hz: the real-time factor with the arms alone and in the towel scene.
+LOCKSTEP_TARGETS = {"arms only": 6.0, "towel scene": 4.0}
+
+
+def thread_cpu_seconds(pid: int, comm: str) -> float:
+    """User + system CPU time [s] of the threads of process ``pid`` named ``comm`` (0 if none)."""
+    total = 0.0
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            if (task / "comm").read_text().strip() == comm:
+                fields = (task / "stat").read_text().rsplit(")", 1)[1].split()
+                total += (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+        except OSError:
+            pass  # the thread ended meanwhile
+    return total
+
+
 def holds(system: NodeSystem) -> int:
     """Lockstep holds (an arm's command missed ``command_timeout``) the sim bridge has logged so far."""
-    return Path(system.nodes["sim_bridge"].log_path).read_text(errors="replace").count("holding the last one")
+    label = COMPOSED_LABEL if system.composed else "sim_bridge"
+    return Path(system.nodes[label].log_path).read_text(errors="replace").count("holding the last one")
+
+
+def lockstep_cpu(system: NodeSystem) -> dict[str, float]:
+    """CPU seconds so far of the lockstep's processes and, in a composed process, of each node's loop thread."""
+    out = {}
+    for label in LOCKSTEP_PROCESSES:
+        if label in system.nodes:
+            out[label] = cpu_seconds(system.nodes[label].pid)
+    if system.composed:
+        pid = system.nodes[COMPOSED_LABEL].pid
+        for node, comm in LOOP_THREADS.items():
+            out[f"  {node} loop thread"] = thread_cpu_seconds(pid, comm)
+    return out
 
 
 def lockstep_speed(
-    system: NodeSystem, client, label: str, seconds: float = 6.0, control_rate: float = 500.0, target: str = ""
-) -> float:
-    """Print the real-time factor, CPU per control step and holds while the arms hold still; return the factor."""
+    system: NodeSystem, client, label: str, seconds: float = 6.0, control_rate: float = 500.0
+) -> tuple[float, dict[str, float]]:
+    """Measure the lockstep while the arms hold still for ``seconds`` of wall time; print and return the real-time
+    factor and the CPU per control step [us] of each process (and loop thread, :func:`lockstep_cpu`)."""
     client.sim_time(60)
     time.sleep(2.0)
-    labels = ["sim_bridge", "left_arm_executor", "right_arm_executor"]
-    c0 = {k: cpu_seconds(system.nodes[k].pid) for k in labels}
+    c0 = lockstep_cpu(system)
     h0, t0, w0 = holds(system), client.sim_time(), time.monotonic()
     time.sleep(seconds)
     t1, w1 = client.sim_time(), time.monotonic()
+    c1 = lockstep_cpu(system)
     steps = (t1 - t0) * control_rate
+    rtf = (t1 - t0) / (w1 - w0)
+    per_step = {k: (c1[k] - c0[k]) / steps * 1e6 for k in c0}
     print(
-        f"lockstep, {label}, both arms at {control_rate:.0f} Hz: real-time factor {(t1 - t0) / (w1 - w0):.2f} "
-        f"({steps / (w1 - w0):.0f} control steps/s{target}), {holds(system) - h0} holds in {w1 - w0:.0f} s"
+        f"lockstep, {label}, both arms at {control_rate:.0f} Hz: real-time factor {rtf:.2f} "
+        f"({steps / (w1 - w0):.0f} control steps/s), {holds(system) - h0} holds in {w1 - w0:.0f} s, "
+        f"load {os.getloadavg()[0]:.2f}"
     )
-    for k in labels:
-        print(f"  {k:20s} {(cpu_seconds(system.nodes[k].pid) - c0[k]) / steps * 1e6:6.0f} us CPU per control step")
-    return (t1 - t0) / (w1 - w0)
+    for k, us in per_step.items():
+        print(f"  {k:30s} {us:6.0f} us CPU per control step")
+    return rtf, per_step
+
+
+def lockstep_comparison(tmp: Path, domain: int, repeats: int, arms_seconds: float, towel_seconds: float) -> None:
+    """The lockstep at 500 Hz of each of :data:`LOCKSTEP_VARIANTS` (separate processes; the robot's sim bridge and
+    executors in one process with the control path over DDS; the same with it in-process, ``symlearn up
+    --composed``), alternated ``repeats`` times in one run; prints each measurement, then the medians against
+    :data:`LOCKSTEP_TARGETS`."""
+    from symlearn_ros.ros_client import RosClient
+
+    results: dict[tuple[str, str], list[tuple[float, dict[str, float]]]] = {}
+    for k in range(repeats):
+        for variant, composed in LOCKSTEP_VARIANTS.items():
+            folder = tmp / f"lockstep-{k}-{variant.split()[0]}"
+            params = system_params(folder / "data")
+            params["sim_bridge"]["idle_rate"] = 100000.0  # no idle pacing: the arms hold still while measured
+            system = NodeSystem(domain, folder / "logs", params, composed=composed[0], composed_over_dds=composed[1])
+            system.start()
+            try:
+                with RosClient("bench_nodes") as client:
+                    scenes = [("arms only", "", arms_seconds)]
+                    scenes += [("towel scene", "towel_fold", towel_seconds)] if towel_seconds > 0 else []
+                    for scene, task, seconds in scenes:
+                        reset_scene(client, task)
+                        name = f"{variant}, {scene} (repeat {k + 1}/{repeats})"
+                        results.setdefault((variant, scene), []).append(lockstep_speed(system, client, name, seconds))
+            finally:
+                system.stop()
+    print(f"lockstep at 500 Hz, medians of {repeats} alternated repeats (load {os.getloadavg()[0]:.2f} now):")
+    for (variant, scene), runs in results.items():
+        rtf = float(np.median([r for r, _ in runs]))
+        cpu = {key: float(np.median([c[key] for _, c in runs])) for key in runs[0][1]}
+        target = LOCKSTEP_TARGETS[scene]
+        verdict = "met" if rtf >= target else "missed"
+        print(f"  {variant:12s} {scene:11s}: real-time factor {rtf:.2f} (target >= {target:g}: {verdict})")
+        for key, us in cpu.items():
+            print(f"    {key:30s} {us:6.0f} us CPU per control step")
 
 
 #: A line each node logs once it is ready; the sim bridge's is its idle switch (the measurement starts there).
@@ -236,6 +317,12 @@ def main() -> int:
     parser.add_argument(
         "--towel-seconds", type=float, default=30.0, help="lockstep measurement in the towel scene (0 skips it)"
     )
+    parser.add_argument("--arms-seconds", type=float, default=10.0, help="lockstep measurement with the arms alone")
+    parser.add_argument(
+        "--repeats", type=int, default=3, help="alternated repeats of the separate and the composed lockstep (0 skips)"
+    )
+    parser.add_argument("--lockstep-only", action="store_true", help="only the lockstep comparison")
+    parser.add_argument("--composed", action="store_true", help="rollouts and learning with the composed robot")
     parser.add_argument("--out", default="benchmarks/out", help="folder of the comparison plot")
     parser.add_argument("--idle-seconds", type=float, default=0.0, help="idle-session CPU measurement (0 skips it)")
     parser.add_argument("--idle-only", action="store_true", help="only the idle-session measurement")
@@ -251,19 +338,19 @@ def main() -> int:
         print(f"load average after the idle sessions: {os.getloadavg()[0]:.2f}")
         if args.idle_only:
             return 0
+    if args.repeats > 0:
+        with tempfile.TemporaryDirectory() as tmp:
+            lockstep_comparison(Path(tmp), domain, args.repeats, args.arms_seconds, args.towel_seconds)
+        if args.lockstep_only:
+            return 0
     from symlearn_ros.ros_client import RosClient
 
     with tempfile.TemporaryDirectory() as tmp:
         data = Path(tmp) / "data"
-        system = NodeSystem(domain, Path(tmp) / "logs", system_params(data))
+        system = NodeSystem(domain, Path(tmp) / "logs", system_params(data), composed=args.composed)
         system.start()
         try:
             with RosClient("bench_nodes") as client:
-                lockstep_speed(system, client, "arms only", target="; target >= 2")
-                if args.towel_seconds > 0:
-                    reset_scene(client, "towel_fold")
-                    lockstep_speed(system, client, "towel scene (cloth + Kinect at 5 Hz)", args.towel_seconds)
-                    reset_scene(client, "")
                 rollouts(client, args.rollouts_only, args.seed)
                 if args.updates > 0:
                     record_demos(client, "path_plane", 5, seed=args.seed, log=lambda _m: None)

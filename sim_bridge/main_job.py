@@ -348,7 +348,7 @@ def run(args: argparse.Namespace) -> int:
         command_timeout=COMMAND_TIMEOUT,
     )
     robots = tuple(robot_namespaces(getattr(args, "robots", 1)))
-    system = NodeSystem(None, out / "logs", params, robots=len(robots))
+    system = NodeSystem(None, out / "logs", params, robots=len(robots), composed=getattr(args, "composed", False))
     domain = system.reserve()
     use_ros_environment(domain)  # this process's client joins the nodes' domain and transport
     log(f"starting {len(system.nodes)} nodes on ROS_DOMAIN_ID={domain} (localhost only); logs in {out / 'logs'}")

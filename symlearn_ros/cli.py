@@ -2,8 +2,8 @@
 
 Subcommands::
 
-    symlearn main [--quick] [--robots N]  README's main job (the towel scenario end to end)
-    symlearn up [--domain-id N] [--log-dir DIR] [--realtime] [--robots N] [--no-respawn]
+    symlearn main [--quick] [--robots N] [--composed]  README's main job (the towel scenario end to end)
+    symlearn up [--domain-id N] [--log-dir DIR] [--realtime] [--robots N] [--composed] [--no-respawn]
                 [--nodes LIST] [--join] [--discovery {localhost,subnet}] [--peer HOST ...]
     symlearn demo record --task TASK --count K [--seed S]
     symlearn demo list [--task TASK]
@@ -40,6 +40,11 @@ from symlearn_ros.launcher import DISCOVERY
 TASKS = ["path_plane", "path_sphere", "path_cylinder", "valve", "towel_fold"]
 STRATEGIES = ["DL", "SL", "RSL"]
 SURFACES = ["auto", "plane", "sphere", "cylinder", "composed"]
+#: ``--composed`` of ``symlearn up`` and ``symlearn main`` (:mod:`symlearn_ros.nodes.composed_robot`).
+COMPOSED_HELP = (
+    "run each robot's sim bridge and arm executors as nodes of one process, with the control-rate hand-off "
+    "in-process (composition, faster lockstep for training; default: one process per node, as on a robot)"
+)
 #: Entry-point group of the command modules (``main``, ``experiment.table1``, ``experiment.table2``).
 COMMAND_GROUP = "symlearn_ros.commands"
 
@@ -110,6 +115,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="fewer rollouts, for a smoke run")
     p.add_argument("--seed", type=int, default=0, help="seed of the demonstrations, the learning and the simulation")
     p.add_argument("--robots", type=_robot_count, default=1, help="simulated robots the rollouts run on (default 1)")
+    p.add_argument("--composed", action="store_true", help=COMPOSED_HELP)
     p.set_defaults(command_name="main")
 
     p = sub.add_parser("up", help="start every node; Ctrl-C stops all")
@@ -134,6 +140,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="simulated robots, each its own sim bridge, executors and reward evaluator under /robot0, /robot1, ... "
         "(default 1: no namespace)",
     )
+    p.add_argument("--composed", action="store_true", help=COMPOSED_HELP)
     p.add_argument(
         "--no-respawn", action="store_true", help="do not restart a node that exits: stop every node instead"
     )

@@ -89,6 +89,7 @@ def cmd_up(args: argparse.Namespace) -> int:
             params,
             args.nodes,
             robots=args.robots,
+            composed=args.composed,
             discovery=args.discovery,
             peers=tuple(args.peer),
             join=args.join,
@@ -119,6 +120,7 @@ def cmd_up(args: argparse.Namespace) -> int:
         reach += f", peers {', '.join(args.peer)}" if args.peer else ""
         joined = ", joining the system running there" if args.join else ""
         robots = "1 robot" if args.robots == 1 else f"{args.robots} robots"
+        robots += ", composed (sim bridge and arm executors in one process per robot)" if args.composed else ""
         print(
             f"symlearn: {len(system.nodes)} nodes up on ROS_DOMAIN_ID={domain} ({reach}{joined}); {robots}; "
             f"logs in {log_dir}"

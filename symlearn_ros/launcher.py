@@ -39,8 +39,10 @@ from symlearn_ros.share import find_share_file
 
 
 class NodeSpec(NamedTuple):
-    """One node of the system: its process label (log file, supervisor), module, ROS namespace and name; the
-    namespace of the robot it belongs to ("" for a shared node or the only robot) and its remapping rules."""
+    """One node process of the system: its process label (log file, supervisor), module, ROS namespace and name;
+    the namespace of the robot it belongs to ("" for a shared node or the only robot), its remapping rules, and
+    the nodes it runs if it is a composed process (:func:`compose_robots`; its namespace and name are then the
+    first member's)."""
 
     label: str
     module: str
@@ -48,6 +50,7 @@ class NodeSpec(NamedTuple):
     name: str
     robot: str = ""
     remaps: tuple[str, ...] = ()
+    members: tuple[NodeSpec, ...] = ()
 
     @property
     def kind(self) -> str:
@@ -100,33 +103,60 @@ def node_specs(robots: int = 1) -> list[NodeSpec]:
     return specs + [spec._replace(remaps=shared) for spec in NODES if spec.label not in ROBOT_NODES]
 
 
+#: The nodes of a robot that ``symlearn up --composed`` runs in one process (the control loop's three).
+COMPOSED_NODES = ("sim_bridge", "left_arm_executor", "right_arm_executor")
+#: The process label (kind) of a robot's composed process (robot K of several: ``robotK_composed_robot``).
+COMPOSED_LABEL = "composed_robot"
+#: Its module (:mod:`symlearn_ros.nodes.composed_robot`).
+COMPOSED_MODULE = "symlearn_ros.nodes.composed_robot"
+
+
+def compose_robots(specs: Sequence[NodeSpec]) -> list[NodeSpec]:
+    """``specs`` with each robot's :data:`COMPOSED_NODES` replaced by one composed process, where its sim bridge was.
+
+    The composed process has the label :data:`COMPOSED_LABEL` (``robotK_`` before it for robot K of several),
+    the robot's remapping rules, and the replaced nodes as its members, which keep their ROS names.
+    """
+    out = []
+    for spec in specs:
+        if spec.kind not in COMPOSED_NODES:
+            out.append(spec)
+        elif spec.kind == COMPOSED_NODES[0]:
+            members = tuple(s for s in specs if s.robot == spec.robot and s.kind in COMPOSED_NODES)
+            label = f"{spec.robot}_{COMPOSED_LABEL}" if spec.robot else COMPOSED_LABEL
+            out.append(spec._replace(label=label, module=COMPOSED_MODULE, members=members))
+    return out
+
+
+def _names(spec: NodeSpec) -> set[str]:
+    """The names that select ``spec`` (:func:`select_nodes`): its and its members' labels and kinds, its robot."""
+    return {name for s in (spec, *spec.members) for name in (s.label, s.kind, s.robot) if name}
+
+
 #: Groups of nodes that a selection (``NodeSystem.labels``, ``symlearn up --nodes``) may name besides labels,
 #: kinds (``sim_bridge``: every robot's) and robot namespaces (``robot1``: all of robot1's nodes).
 NODE_GROUPS = {
-    "shared": lambda spec: spec.kind not in ROBOT_NODES,
-    "robots": lambda spec: spec.kind in ROBOT_NODES,
+    "shared": lambda spec: spec.kind not in ROBOT_NODES and not spec.members,
+    "robots": lambda spec: spec.kind in ROBOT_NODES or bool(spec.members),
 }
 
 
 def select_nodes(specs: Sequence[NodeSpec], wanted: Sequence[str]) -> list[NodeSpec]:
     """The nodes of ``specs`` that ``wanted`` names: labels, kinds, robot namespaces or :data:`NODE_GROUPS`.
 
+    A composed process is selected by its own names and by those of its members.
+
     Raises
     ------
     ValueError
         If a name is none of these; the message lists the names there are.
     """
-    robots = {spec.robot for spec in specs if spec.robot}
-    known = {spec.label for spec in specs} | {spec.kind for spec in specs} | robots | set(NODE_GROUPS)
+    known = set().union(*map(_names, specs)) | set(NODE_GROUPS)
     unknown = set(wanted) - known
     if unknown:
         raise ValueError(f"unknown nodes {sorted(unknown)}; known: {sorted(known)}")
     groups = [NODE_GROUPS[name] for name in wanted if name in NODE_GROUPS]
-    return [
-        spec
-        for spec in specs
-        if {spec.label, spec.kind, spec.robot} & set(wanted) or any(in_group(spec) for in_group in groups)
-    ]
+    return [spec for spec in specs if _names(spec) & set(wanted) or any(in_group(spec) for in_group in groups)]
 
 
 SESSION_FILE = "session.json"
@@ -210,7 +240,8 @@ def session_params(
     specs: Sequence[NodeSpec], params: dict[str, dict[str, Any]], defaults: dict[str, Any] | None = None
 ) -> dict[str, Any]:
     """The params-file content of a session's own values, under node names: ``params[label]`` over
-    ``params[kind]`` (every robot's node of that kind) over ``params["*"]``.
+    ``params[kind]`` (every robot's node of that kind) over ``params["*"]``; a composed process's members
+    (``params["sim_bridge"]`` reaches the sim bridge in it) each get their own section.
 
     Under node names, not ``/**``: rcl lets a node's own section of an earlier file win over ``/**`` entries.
     A robot's node of a namespace the params file ``defaults`` (its loaded content) does not name
@@ -219,7 +250,7 @@ def session_params(
     common = params.get("*", {})
     sections = defaults or {}
     out = {}
-    for spec in specs:
+    for spec in (node for process in specs for node in (process.members or (process,))):
         copied = {}
         if spec.robot:
             fqn = next(n.fqn for n in NODES if n.label == spec.kind)
@@ -230,11 +261,15 @@ def session_params(
 
 
 def node_command(
-    module: str, namespace: str = "", params_files: Sequence[Path] = (), remaps: Sequence[str] = ()
+    module: str,
+    namespace: str = "",
+    params_files: Sequence[Path] = (),
+    remaps: Sequence[str] = (),
+    args: Sequence[str] = (),
 ) -> list[str]:
-    """The command line of one node process: its namespace, remapping rules (``from:=to``) and params files
-    (a later one wins over an earlier one)."""
-    cmd = [sys.executable, "-m", module, "--ros-args"]
+    """The command line of one node process: the module's own ``args``, then its namespace, remapping rules
+    (``from:=to``) and params files (a later one wins over an earlier one)."""
+    cmd = [sys.executable, "-m", module, *args, "--ros-args"]
     if namespace:
         cmd += ["-r", f"__ns:=/{namespace}"]
     for rule in remaps:
@@ -307,6 +342,12 @@ class NodeSystem:
         Number of simulated robots (:func:`node_specs`); with more than one the learner gets their namespaces
         (its ``robots``) and resets the arms before every rollout (``reset_every_rollout``), unless ``params``
         says otherwise.
+    composed : bool
+        Each robot's sim bridge and arm executors run as nodes of one process (:func:`compose_robots`,
+        :mod:`symlearn_ros.nodes.composed_robot`), labelled :data:`COMPOSED_LABEL`; else each in its own.
+    composed_over_dds : bool
+        A composed process hands joint states and effort commands over DDS instead of in-process (its
+        ``--over-dds``: the measurement of docs/nodes.md, "Composed mode").
     """
 
     domain_id: int | None
@@ -318,6 +359,8 @@ class NodeSystem:
     discovery: str = "localhost"
     peers: tuple[str, ...] = ()
     join: bool = False
+    composed: bool = False
+    composed_over_dds: bool = False
     nodes: dict[str, NodeProcess] = field(default_factory=dict)
     _reservation: DomainReservation | None = field(default=None, init=False, repr=False)
 
@@ -325,14 +368,19 @@ class NodeSystem:
         check_network(self.transport, self.discovery, self.peers)
         if self.join and self.domain_id is None:
             raise ValueError("joining a running system needs its domain id")
-        specs = node_specs(self.robots)
+        specs = compose_robots(node_specs(self.robots)) if self.composed else node_specs(self.robots)
         self.specs = select_nodes(specs, self.labels) if self.labels else specs
         if self.robots > 1:
             learner = {"robots": robot_namespaces(self.robots), "reset_every_rollout": True}
             self.params = {**self.params, "learner": {**learner, **self.params.get("learner", {})}}
         files = [params_file(), self.session_params_file]
         for spec in self.specs:
-            command = node_command(spec.module, spec.namespace, files, spec.remaps)
+            if spec.members:  # its members' namespaces are set by the process, not by a __ns remapping
+                args = ("--robot", spec.robot) if spec.robot else ()
+                args += ("--over-dds",) if self.composed_over_dds else ()
+                command = node_command(spec.module, "", files, spec.remaps, args)
+            else:
+                command = node_command(spec.module, spec.namespace, files, spec.remaps)
             self.nodes[spec.label] = NodeProcess(spec.label, command, Path(self.log_dir) / f"{spec.label}.log")
 
     @property

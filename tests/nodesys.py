@@ -21,8 +21,10 @@ def node_system(
     params: dict | None = None,
     wait_services: tuple[str, ...] = (),
     robots: int = 1,
+    composed: bool = False,
 ):
-    """Start nodes (of ``robots`` robots) on a private domain; yield (system, client); stop everything after.
+    """Start nodes (of ``robots`` robots; ``composed``: each robot's control loop in one process) on a private
+    domain; yield (system, client); stop everything after.
 
     The test process joins the same domain (ROS_DOMAIN_ID is set for it too).
     """
@@ -30,7 +32,7 @@ def node_system(
     merged = system_params(data)
     for label, values in (params or {}).items():
         merged[label] = {**merged.get(label, {}), **values}
-    system = NodeSystem(None, tmp_path / "logs", merged, labels, robots=robots)
+    system = NodeSystem(None, tmp_path / "logs", merged, labels, robots=robots, composed=composed)
     os.environ["ROS_DOMAIN_ID"] = str(system.reserve())
     system.start()
     from symlearn_ros.ros_client import RosClient
@@ -106,18 +108,21 @@ class SymlearnUp:
         """What the launcher printed so far."""
         return Path(self.out.name).read_text(errors="replace")
 
-    def wait_ready(self, timeout: float = 120.0) -> dict[str, int]:
-        """Wait until every node logged that it is ready; return the pids."""
+    def wait_ready(self, timeout: float = 120.0, lines: dict[str, str] | None = None) -> dict[str, int]:
+        """Wait until every node process logged that it is ready (``lines``: its line by label; default
+        ``reliability_helpers.READY``); return the pids."""
         from reliability_helpers import READY, wait_for
+
+        lines = READY if lines is None else lines
 
         def ready() -> bool:
             if self.process.poll() is not None:
                 raise AssertionError(f"symlearn up exited ({self.process.returncode}):\n{self.output()}")
             pids = self.pids()
-            return len(pids) == len(READY) and all(
+            return len(pids) == len(lines) and all(
                 (self.logs / f"{label}.log").is_file()
                 and line in (self.logs / f"{label}.log").read_text(errors="replace")
-                for label, line in READY.items()
+                for label, line in lines.items()
             )
 
         wait_for(ready, timeout, "every node of symlearn up to be ready", 0.2)

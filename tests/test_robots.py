@@ -253,9 +253,12 @@ def test_up_and_main_take_a_number_of_robots_of_at_least_one(capsys):
 SHARED_TOPIC = re.compile(r"^/(learner|demo_recorder|rosout|parameter_events)(/|$)")
 
 
-def _learn(tmp_path: Path, robots: int) -> tuple[list[list[float]], float | None, Path, list[str]]:
-    """RSL on path_plane, 1 update x 2 rollouts, every rollout from a reset: (rewards per iteration, final
-    mean policy's reward, log folder, topics that no robot's namespace holds)."""
+def _learn(
+    tmp_path: Path, robots: int, composed: bool = False
+) -> tuple[list[list[float]], float | None, Path, list[str]]:
+    """RSL on path_plane, 1 update x 2 rollouts, every rollout from a reset, on ``robots`` robots (``composed``:
+    each robot's sim bridge and executors in one process): (rewards per iteration, final mean policy's reward,
+    log folder, topics that no robot's namespace holds)."""
     from symlearn_msgs.msg import LearningProgress
     from symlearn_msgs.srv import LearningStatus, StartLearning
     from symlearn_ros.client import run_learning
@@ -264,7 +267,10 @@ def _learn(tmp_path: Path, robots: int) -> tuple[list[list[float]], float | None
     robot = robot_namespaces(robots)[-1]
     services = ("/learner/start_learning", "/demo_recorder/list", robot_name(robot, "/reward_evaluator/evaluate"))
     params = {"learner": {"reset_every_rollout": True}}
-    with node_system(tmp_path, params=params, wait_services=services, robots=robots) as (system, client):
+    with node_system(tmp_path, params=params, wait_services=services, robots=robots, composed=composed) as (
+        system,
+        client,
+    ):
         request = StartLearning.Request(
             strategy="RSL", task="path_plane", surface="plane", n_updates=1, n_rollouts=2, seed=5
         )

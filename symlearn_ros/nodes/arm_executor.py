@@ -184,10 +184,22 @@ class ArmJointStates:
 
 
 class ArmExecutor(RtLoopNode):
-    """One arm's executor (see module docstring)."""
+    """One arm's executor (see module docstring).
 
-    def __init__(self) -> None:
-        super().__init__("arm_executor")
+    Parameters
+    ----------
+    namespace : str
+        The node's namespace, ``left`` or ``right`` (a robot's ``robot1/left``; a ``__ns`` remapping of the
+        command line wins).
+    in_process : bool
+        The sim bridge of this process calls :meth:`control` with each joint state and applies its torques
+        (:mod:`~symlearn_ros.nodes.composed_robot`): no ``/joint_states`` subscription and no loop thread
+        of its own; the effort commands are published only while a subscriber is matched (rclcpp's
+        intra-process rule). False: the executor's loop takes ``/joint_states`` and publishes every command.
+    """
+
+    def __init__(self, namespace: str = "", in_process: bool = False) -> None:
+        super().__init__("arm_executor", namespace=namespace)
         p = declare_parameters(self, PARAMS)
         arm = p["arm"] or self.get_namespace().rsplit("/", 1)[-1]  # /left, or a robot's /robot1/left
         if arm not in ARMS:
@@ -222,18 +234,23 @@ class ArmExecutor(RtLoopNode):
         self.trajectories = FollowJointTrajectoryServer(self)
         # Control path on a hidden node that no executor spins (see rt_loop).
         self._create_rt_node()
-        self.sub_state = self.rt_node.create_subscription(
-            JointState, "/joint_states", lambda _m: None, CONTROL_SUB_QOS, raw=True
-        )
-        self.state_codec = JointStateCodec(self.model.joint_names)
         self.effort_codec = EffortCommandCodec(7)
         self.pub_effort = self.rt_node.create_publisher(
             Float64MultiArray, f"/{arm}_effort_controller/commands", CONTROL_QOS
         )
-        self.fast = FastTake(self.rt_node, [self.sub_state])
-        self._start_loop("control_loop")
+        self.in_process = in_process
+        if in_process:
+            self.running = True
+        else:
+            self.sub_state = self.rt_node.create_subscription(
+                JointState, "/joint_states", lambda _m: None, CONTROL_SUB_QOS, raw=True
+            )
+            self.state_codec = JointStateCodec(self.model.joint_names)
+            self.fast = FastTake(self.rt_node, [self.sub_state])
+            self._start_loop(f"{arm}_control")
+        states = "the sim bridge's joint states, in-process" if in_process else "/joint_states"
         self.get_logger().info(
-            f"{arm} arm executor ready: computed-torque control on /joint_states, "
+            f"{arm} arm executor ready: computed-torque control on {states}, "
             f"/{arm}_arm_controller/follow_joint_trajectory"
         )
 
@@ -241,20 +258,36 @@ class ArmExecutor(RtLoopNode):
     def _run_loop(self) -> None:
         while self.running:
             for _, raw in self.fast.take(0.1):
-                stamp_ns, names, pos, vel = self.state_codec.decode(raw)
-                state = self.arm_states.select(names, pos, vel)
-                if state is None:
-                    continue
-                with self.lock:
-                    t = self.clock.seconds(stamp_ns)
-                    tau = self.executor_core.command(t, *state)
-                    self.state, self.state_ns = (t, state[0], state[1]), stamp_ns
-                    self.state_wall = time.monotonic()
-                    if not self.state_arrived.is_set():
-                        self.state_arrived.set()
-                    if self.executor_core.done or self.executor_core.failure or self.trajectories.ended():
-                        self.finished.set()
-                self.pub_effort.publish(self.effort_codec.encode(tau, stamp_ns))
+                self.control(*self.state_codec.decode(raw))
+
+    def control(self, stamp_ns: int, names: list[str], pos: np.ndarray, vel: np.ndarray) -> np.ndarray | None:
+        """Answer one joint state: the arm's torques (7,) [N m], published as its effort command (in-process: while
+        a subscriber is matched); None if the state is unusable (:class:`ArmJointStates`: nothing published).
+
+        Parameters
+        ----------
+        stamp_ns : int
+            The state's stamp [ns of sim time], which the command answers.
+        names : list of str
+            The joint names of ``pos`` and ``vel`` (both arms').
+        pos, vel : numpy.ndarray
+            Joint positions [rad] and velocities [rad/s], shape (len(names),).
+        """
+        state = self.arm_states.select(names, pos, vel)
+        if state is None:
+            return None
+        with self.lock:
+            t = self.clock.seconds(stamp_ns)
+            tau = self.executor_core.command(t, *state)
+            self.state, self.state_ns = (t, state[0], state[1]), stamp_ns
+            self.state_wall = time.monotonic()
+            if not self.state_arrived.is_set():
+                self.state_arrived.set()
+            if self.executor_core.done or self.executor_core.failure or self.trajectories.ended():
+                self.finished.set()
+        if not self.in_process or self.pub_effort.get_subscription_count() > 0:
+            self.pub_effort.publish(self.effort_codec.encode(tau, stamp_ns))
+        return tau
 
     # -------------------------------------------------------------- action
     def _check_goal(self, goal: ExecuteRollout.Goal) -> GoalResponse:

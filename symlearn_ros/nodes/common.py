@@ -18,6 +18,7 @@ import sys
 import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from itertools import zip_longest
 from typing import Any
 
 import numpy as np
@@ -58,6 +59,8 @@ LATCHED_QOS = QoSProfile(
 IMAGE_QOS = QoSProfile(depth=25, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 #: ``prctl`` option that asks the kernel for a signal when the parent dies (linux/prctl.h).
 PR_SET_PDEATHSIG = 1
+#: ``prctl`` option that names the calling thread (``/proc/<pid>/task/<tid>/comm``, ``top -H``; linux/prctl.h).
+PR_SET_NAME = 15
 #: Seconds a node has, after SIGTERM, to shut down cleanly before it exits regardless.
 SHUTDOWN_GRACE = 5.0
 #: Longest wait [s] of the main thread in the executor. Python runs a signal handler (SIGTERM's) only when the
@@ -219,6 +222,13 @@ def die_with_launcher() -> None:
 _TERMINATING = threading.Event()
 
 
+def name_os_thread(name: str) -> None:
+    """Give the calling thread the kernel name ``name`` (its first 15 bytes), as ``top -H`` and
+    ``/proc/<pid>/task/<tid>/comm`` show it: the loops of a composed process are then told apart
+    (Python 3.11 names its threads for itself only). A failure is ignored: the name is for people."""
+    ctypes.CDLL(None).prctl(PR_SET_NAME, name.encode()[:15], 0, 0, 0)
+
+
 def _shut_down_on_sigterm(_signum: int, _frame: object) -> None:
     """SIGTERM (from the launcher, a supervisor or the launcher's death) shuts down as Ctrl-C, within SHUTDOWN_GRACE.
 
@@ -262,27 +272,51 @@ def run_node(
     if _asks_for_help(args):
         print_help(name, doc, params)
         return 0
+    return run_nodes([factory], args)
+
+
+def run_nodes(factories: Sequence[Callable[[], Node]], args: Sequence[str]) -> int:
+    """Run the nodes ``factories`` build, in this process under one executor, until Ctrl-C/SIGTERM.
+
+    Composition (one process, one rclpy context, one multi-threaded executor for all); each node's clock
+    follows ``/clock`` as :func:`run_node` describes, and a node built from a later factory is closed first.
+
+    Parameters
+    ----------
+    factories : sequence of callable
+        Build the nodes (called in order, after ``rclpy.init``).
+    args : sequence of str
+        Command line (program name first); ROS arguments after ``--ros-args`` apply to every node.
+
+    Returns
+    -------
+    int
+        Process exit code.
+    """
     from symlearn_ros.nodes.rt_loop import FollowedTimeSource  # rt_loop imports this module
 
     die_with_launcher()
     # Control threads must get the interpreter within a fraction of a control
     # period while another thread plans (IK) or serves: 1 ms instead of 5 ms.
     sys.setswitchinterval(0.001)
-    rclpy.init(args=args)
+    rclpy.init(args=list(args))
     signal.signal(signal.SIGTERM, _shut_down_on_sigterm)
-    node = time_source = None
+    nodes: list[Node] = []
+    time_sources: list[FollowedTimeSource] = []  # nodes[i]'s, once made
     try:
-        node = factory()
-        time_source = FollowedTimeSource.take_over(node)
+        for factory in factories:
+            nodes.append(factory())
+            time_sources.append(FollowedTimeSource.take_over(nodes[-1]))
         # Everything made so far (modules, the Pinocchio model, the node) is long-lived: keep it out of the
         # garbage collector's full collections, which otherwise scan all of it (a pause of 0.1-0.2 s, see
         # docs/nodes.md) while the control loop waits for the interpreter.
         gc.freeze()
-        _spin(node)
+        _spin(nodes)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        _close(node, time_source)
+        for node, time_source in reversed(list(zip_longest(nodes, time_sources))):
+            _close(node, time_source)
         rclpy.try_shutdown()
     return 0
 
@@ -293,18 +327,17 @@ def _asks_for_help(args: Sequence[str]) -> bool:
     return "-h" in user_args or "--help" in user_args
 
 
-def _spin(node: Node) -> None:
-    """Spin ``node`` on a 4-thread executor until its context shuts down."""
+def _spin(nodes: Sequence[Node]) -> None:
+    """Spin ``nodes`` on one 4-thread executor until their context shuts down."""
     executor = MultiThreadedExecutor(num_threads=4)
-    executor.add_node(node)
-    while node.context.ok():  # not spin(): see SIGNAL_CHECK
+    for node in nodes:
+        executor.add_node(node)
+    while nodes[0].context.ok():  # not spin(): see SIGNAL_CHECK
         executor.spin_once(timeout_sec=SIGNAL_CHECK)
 
 
-def _close(node: Node | None, time_source: Any) -> None:
-    """Close (its ``close()``, if it has one) and destroy ``node``, and close its time source, if they were made."""
-    if node is None:
-        return
+def _close(node: Node, time_source: Any) -> None:
+    """Close (its ``close()``, if it has one) and destroy ``node``, and close its time source, if it was made."""
     close = getattr(node, "close", None)
     if close is not None:
         close()

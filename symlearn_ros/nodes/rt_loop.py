@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
 from rcl_interfaces.msg import ParameterDescriptor
@@ -29,7 +29,7 @@ from rclpy.subscription import Subscription
 from rclpy.time_source import USE_SIM_TIME_NAME, TimeSource
 from rosgraph_msgs.msg import Clock
 
-from symlearn_ros.nodes.common import sec_to_time, time_to_sec
+from symlearn_ros.nodes.common import name_os_thread, sec_to_time, time_to_sec
 
 
 def hidden_node(owner: Node, role: str) -> Node:
@@ -75,10 +75,18 @@ class FastTake:
             ws.add_subscription(sub.handle)
         ws.wait(int(timeout * 1e9))
         ready = ws.get_ready_entities("subscription")
+        return self._take_from(i for i, sub in enumerate(self._subs) if sub.handle.pointer in ready)
+
+    def poll(self) -> list[tuple[int, Any]]:
+        """Take every queued message without waiting (as :meth:`take` with no time-out, without a wait set:
+        a loop that looks every step saves the wait set's cost)."""
+        return self._take_from(range(len(self._subs)))
+
+    def _take_from(self, indices: Iterable[int]) -> list[tuple[int, Any]]:
+        """``(index, message)`` pairs of every message queued on the subscriptions ``indices``, in arrival order."""
         out: list[tuple[int, Any]] = []
-        for i, sub in enumerate(self._subs):
-            if sub.handle.pointer not in ready:
-                continue
+        for i in indices:
+            sub = self._subs[i]
             while True:
                 taken = sub.handle.take_message(sub.msg_type, sub.raw)
                 if taken is None:
@@ -102,20 +110,21 @@ class RtLoopNode(Node):
         The hidden node ``_<name>_rt`` in this node's namespace.
     running : bool
         True from :meth:`_start_loop` until :meth:`close`.
-    thread : threading.Thread
-        The loop thread (from :meth:`_start_loop`).
+    thread : threading.Thread or None
+        The loop thread (from :meth:`_start_loop`); None for a node whose control path another node's loop
+        calls in-process (set ``running`` instead).
     """
 
     rt_node: Node
     running: bool
-    thread: threading.Thread
+    thread: threading.Thread | None = None
 
     def _create_rt_node(self) -> None:
         """Create :attr:`rt_node`, which no executor spins."""
         self.rt_node = hidden_node(self, "rt")
 
     def _start_loop(self, thread_name: str) -> None:
-        """Set ``running`` and start :meth:`_run_loop` in a daemon thread named ``thread_name``."""
+        """Set ``running`` and start :meth:`_run_loop` in a daemon thread named ``thread_name`` (for the kernel too)."""
         self.running = True
         self.thread = threading.Thread(target=self._loop, name=thread_name, daemon=True)
         self.thread.start()
@@ -125,6 +134,7 @@ class RtLoopNode(Node):
         raise NotImplementedError
 
     def _loop(self) -> None:
+        name_os_thread(self.thread.name)
         try:
             self._run_loop()
         except Exception:
@@ -134,7 +144,8 @@ class RtLoopNode(Node):
     def close(self) -> None:
         """Stop the loop thread (waiting up to 5 s) and destroy the hidden node."""
         self.running = False
-        self.thread.join(timeout=5.0)
+        if self.thread is not None:
+            self.thread.join(timeout=5.0)
         self.rt_node.destroy_node()
 
 

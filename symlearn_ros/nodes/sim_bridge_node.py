@@ -35,7 +35,7 @@ from __future__ import annotations
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -133,6 +133,9 @@ PARAMS = [
         range=(0.0, 3600.0),
     ),
 ]
+#: An arm executor's in-process answer to a joint state (``SimBridge(arm_controllers=...)``): (stamp [ns], joint
+#: names, positions [rad], velocities [rad/s]) -> torques (7,) [N m] or None.
+ArmController = Callable[[int, list[str], np.ndarray, np.ndarray], np.ndarray | None]
 #: Wall time [s] between two feedback messages of a demonstration (and two looks for a cancel request).
 FEEDBACK_PERIOD = 0.05
 
@@ -361,10 +364,22 @@ class Demonstrations:
 
 
 class SimBridge(RtLoopNode):
-    """The simulated robot (see module docstring)."""
+    """The simulated robot (see module docstring).
 
-    def __init__(self) -> None:
-        super().__init__("sim_bridge")
+    Parameters
+    ----------
+    namespace : str
+        The node's namespace (a robot's of several; a ``__ns`` remapping of the command line wins).
+    arm_controllers : sequence of callable, optional
+        The in-process hand-off of a composed robot (:mod:`~symlearn_ros.nodes.composed_robot`): one per arm of
+        ``ARMS``, the arm executor's ``control(stamp_ns, names, positions, velocities)`` of this process, called
+        by the loop with every joint state (after it is published) and returning the arm's torques (7,) [N m]
+        (None: no command), which answer the state as its effort command would. The sim then takes no effort
+        commands over DDS. Empty (the default): the lockstep waits for the effort command topics.
+    """
+
+    def __init__(self, namespace: str = "", arm_controllers: Sequence[ArmController] = ()) -> None:
+        super().__init__("sim_bridge", namespace=namespace)
         p = declare_parameters(self, PARAMS)
         self.p = p
         robot_dir = find_robot_dir(p["robot_dir"] or None)
@@ -387,11 +402,12 @@ class SimBridge(RtLoopNode):
 
         # The control path lives on a hidden node that no executor spins (see rt_loop).
         self._create_rt_node()
+        self.arm_controllers = list(arm_controllers)
         self.cmd_subs = [
             self.rt_node.create_subscription(
                 Float64MultiArray, f"/{arm}_effort_controller/commands", lambda _m: None, CONTROL_SUB_QOS, raw=True
             )
-            for arm in ARMS
+            for arm in ([] if self.arm_controllers else ARMS)
         ]
         # The gripper commands are taken by the loop too (not an executor thread), beside the effort commands.
         grippers = [
@@ -441,29 +457,43 @@ class SimBridge(RtLoopNode):
         if images is not None:
             self.camera.publish(stamp, *images, self.world.scene.camera.K)
 
-    def _take_commands(self, timeout: float) -> list[bool]:
-        """Take queued commands; returns which arms answered the current state (or sent an untagged one).
+    def _take_commands(self, timeout: float | None) -> list[bool]:
+        """Take queued commands, waiting up to ``timeout`` [s] for one (None: no wait, :meth:`FastTake.poll`);
+        returns which arms answered the current state (or sent an untagged one).
 
         An answer to an older state (see :class:`~symlearn_ros.nodes.cdr.EffortCommandCodec`) becomes the
         arm's last command but is not the answer waited for.
         """
         got = [False, False]
-        for index, raw in self.fast.take(timeout):
-            if index >= len(ARMS):
-                self.events.schedule_gripper(ARMS[index - len(ARMS)], raw)
+        for index, raw in self.fast.take(timeout) if timeout is not None else self.fast.poll():
+            if index >= len(self.cmd_subs):
+                self.events.schedule_gripper(ARMS[index - len(self.cmd_subs)], raw)
                 continue
             data, answers = self.effort_codec.decode(raw)
-            if data.shape != (7,) or not np.all(np.isfinite(data)):
-                self.get_logger().warning(
-                    f"ignored a {ARMS[index]} effort command with {data.size} values (need 7 finite torques)",
-                    throttle_duration_sec=5.0,
-                )
-                continue
-            self.commands[index] = data
-            self.command_time[index] = self.world.time
-            got[index] = got[index] or answers is None or answers == self.state_ns
-            self._late[index] = False
+            if self._accept_command(index, data):
+                got[index] = got[index] or answers is None or answers == self.state_ns
+                self._late[index] = False
         return got
+
+    def _accept_command(self, index: int, data: np.ndarray) -> bool:
+        """Make ``data`` arm ``index``'s last command if it is 7 finite torques [N m] (else log it); whether it was."""
+        if data.shape != (7,) or not np.all(np.isfinite(data)):
+            self.get_logger().warning(
+                f"ignored a {ARMS[index]} effort command with {data.size} values (need 7 finite torques)",
+                throttle_duration_sec=5.0,
+            )
+            return False
+        self.commands[index] = data
+        self.command_time[index] = self.world.time
+        return True
+
+    def _answer_in_process(self) -> None:
+        """The arm executors' answers to the state just published, in-process (:attr:`arm_controllers`)."""
+        arms = self.world.arms
+        for index, control in enumerate(self.arm_controllers):
+            tau = control(self.state_ns, self.state_codec.names, arms.q, arms.dq)
+            if tau is not None:
+                self._accept_command(index, np.array(tau, dtype=np.float64))
 
     def _wait_lockstep(self) -> None:
         waiting = (
@@ -507,8 +537,13 @@ class SimBridge(RtLoopNode):
                 # Idle, the pause comes while the executors answer: both answers are then taken in one wake-up.
                 self.pacer.set_active("demonstration", self.world.teaching)
                 self.pacer.pace(self.world.time)
-                self._wait_lockstep()
+                if self.arm_controllers:  # both answers in hand: only the gripper commands queued meanwhile
+                    self._answer_in_process()
+                    self._take_commands(None)
+                else:
+                    self._wait_lockstep()
             else:
+                self._answer_in_process()
                 next_tick += period
                 delay = next_tick - time.monotonic()
                 if delay < -0.1:

@@ -1,0 +1,147 @@
+"""Composed mode (``symlearn up --composed``): each robot's sim bridge and arm executors as nodes of one process.
+
+1. ROS-free: the launcher runs one composed process per robot in place of its three node processes, under one
+   process label; its nodes keep their names, namespaces, parameters and remapping rules; a selection by a
+   member's name selects it; the process's command line gives the robot, never a ``__ns`` remapping.
+2. Over DDS: a short learning run with the composed robot gives the rewards of separate processes, float for
+   float, with one robot and with two; outside subscribers get the joint states and the effort commands.
+3. Over DDS: ``symlearn up --composed`` restarts the composed process after a SIGKILL mid-rollout, and the
+   learning run completes.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+from pathlib import Path
+
+import numpy as np
+import pytest
+from nodesys import SymlearnUp
+from reliability_helpers import READY, Feedback, wait_for, write_teacher_demos
+from std_msgs.msg import Float64MultiArray
+from test_robots import _learn
+from test_supervision import _learn as _learn_in_process
+from test_supervision import _run_id
+
+from symlearn_ros.launcher import (
+    COMPOSED_LABEL,
+    COMPOSED_NODES,
+    NodeSystem,
+    node_specs,
+    select_nodes,
+    session_params,
+)
+from symlearn_ros.nodes.composed_robot import member_namespaces
+from symlearn_ros.robot_names import remap_rules
+from symlearn_ros.ros_domain import pick_domain_id
+
+#: The ready line of each process of ``symlearn up --composed``: the sim bridge is the composed process's last node.
+COMPOSED_READY = {
+    COMPOSED_LABEL: READY["sim_bridge"],
+    **{label: line for label, line in READY.items() if label not in COMPOSED_NODES},
+}
+
+
+# ================================================== 1. the launcher, no ROS
+def test_one_robots_control_loop_is_one_process_whose_nodes_keep_their_names(tmp_path):
+    system = NodeSystem(None, tmp_path, {"*": {"data_dir": "d"}, "sim_bridge": {"seed": 4}}, composed=True)
+    separate = [spec.label for spec in node_specs(1)]
+    assert list(system.nodes) == [COMPOSED_LABEL] + [label for label in separate if label not in COMPOSED_NODES]
+    (composed,) = [spec for spec in system.specs if spec.label == COMPOSED_LABEL]
+    assert [m.fqn for m in composed.members] == ["/sim_bridge", "/left/arm_executor", "/right/arm_executor"]
+    command = system.nodes[COMPOSED_LABEL].command
+    assert command[1:3] == ["-m", "symlearn_ros.nodes.composed_robot"] and "__ns:=" not in " ".join(command)
+    params = session_params(system.specs, system.params)
+    assert params["/sim_bridge"]["ros__parameters"] == {"data_dir": "d", "seed": 4}
+    assert params["/left/arm_executor"]["ros__parameters"] == {"data_dir": "d"}
+    assert [s.label for s in select_nodes(system.specs, ["left_arm_executor"])] == [COMPOSED_LABEL]
+    assert COMPOSED_LABEL not in [s.label for s in select_nodes(system.specs, ["shared"])]
+    assert member_namespaces("") == ["", "left", "right"]
+
+
+def test_each_of_two_robots_has_a_composed_process_with_its_namespace_and_remapping(tmp_path):
+    system = NodeSystem(None, tmp_path, robots=2, composed=True)
+    for robot in ("robot0", "robot1"):
+        label = f"{robot}_{COMPOSED_LABEL}"
+        command = system.nodes[label].command
+        assert command[3:6] == ["--robot", robot, "--ros-args"], command
+        assert all(f"-r {rule}" in " ".join(command) for rule in remap_rules(robot))
+        (spec,) = [s for s in system.specs if s.label == label]
+        assert [m.fqn for m in spec.members] == [f"/{robot}/sim_bridge", f"/{robot}/left/arm_executor"] + [
+            f"/{robot}/right/arm_executor"
+        ]
+        assert member_namespaces(robot) == [robot, f"{robot}/left", f"{robot}/right"]
+    assert not any(s.kind in COMPOSED_NODES for s in system.specs)
+    assert [s.label for s in select_nodes(system.specs, ["robot1"])][0] == f"robot1_{COMPOSED_LABEL}"
+
+
+# ================================================== 2. the same rewards over DDS
+@pytest.mark.timeout(1200)
+def test_the_composed_robot_gives_the_rewards_of_separate_processes_float_for_float(tmp_path):
+    separate, separate_mean, _, _ = _learn(tmp_path / "separate", 1)
+    composed, composed_mean, logs, _ = _learn(tmp_path / "composed", 1, composed=True)
+    two, two_mean, two_logs, unshared = _learn(tmp_path / "two", 2, composed=True)
+    assert np.all(np.isfinite(np.array(separate)))
+    assert composed == separate and composed_mean == separate_mean, (composed, separate)
+    assert two == separate and two_mean == separate_mean, (two, separate)
+    log = (logs / f"{COMPOSED_LABEL}.log").read_text()
+    assert "simulating both arms" in log and "left arm executor ready" in log and "holding the last one" not in log
+    assert unshared == [], f"robot-side topics outside the robots' namespaces: {unshared}"
+    for robot in ("robot0", "robot1"):  # each composed robot ran rollouts
+        assert "rollout" in (two_logs / f"{robot}_{COMPOSED_LABEL}.log").read_text(), robot
+
+
+# ================================================== 3. supervision of the composed process
+@pytest.fixture
+def composed_up(tmp_path):
+    write_teacher_demos(tmp_path / "data", "path_plane", 4)
+    domain = pick_domain_id()
+    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    up = SymlearnUp(tmp_path, domain, "--composed")
+    try:
+        up.wait_ready(lines=COMPOSED_READY)
+        from symlearn_ros.ros_client import RosClient
+
+        with RosClient("composed_test") as client:
+            wait_for(
+                lambda: "/learner/start_learning" in dict(client.node.get_service_names_and_types()), 60, "the learner"
+            )
+            yield up, client
+    finally:
+        up.close()
+
+
+@pytest.mark.timeout(900)
+def test_a_learning_run_completes_when_the_composed_robot_is_killed_mid_rollout(composed_up, tmp_path):
+    from sensor_msgs.msg import JointState
+
+    up, client = composed_up
+    assert "composed (sim bridge and arm executors in one process per robot)" in up.output()
+    feedback = Feedback(client)
+    seen: dict[str, int] = {"joint_states": 0, "effort": 0}
+    client.subscribe(JointState, "/joint_states", lambda _m: seen.update(joint_states=seen["joint_states"] + 1))
+    client.subscribe(
+        Float64MultiArray, "/left_effort_controller/commands", lambda _m: seen.update(effort=seen["effort"] + 1)
+    )
+    log = tmp_path / "learn.out"
+    learn = _learn_in_process(up, 21, log)
+    try:
+        run_id = _run_id(learn, log)
+        feedback.wait_mid_rollout(set())
+        wait_for(lambda: seen["joint_states"] > 0 and seen["effort"] > 0, 60, "joint states and effort commands")
+        pid = up.pids()[COMPOSED_LABEL]
+        os.kill(pid, signal.SIGKILL)
+        learn.wait(timeout=600)
+        out = log.read_text()
+        assert learn.returncode == 0 and f"run {run_id} completed" in out, out + up.output()
+    finally:
+        if learn.poll() is None:
+            learn.kill()
+            learn.wait()
+    state = json.loads((up.data / "runs" / run_id / "state.json").read_text())
+    assert state["status"] == "completed" and [h["update_index"] for h in state["history"]] == [0, 1]
+    assert f"{COMPOSED_LABEL} exited (killed by SIGKILL); restarting it" in up.output()
+    wait_for(lambda: up.pids()[COMPOSED_LABEL] != pid, 30, "the new pid in the session file")
+    assert Path(up.logs / f"{COMPOSED_LABEL}.log").read_text().count("simulating both arms") == 2
