@@ -61,17 +61,17 @@ LOCKSTEP_VARIANTS = {"separate": (False, False), "composed-dds": (True, True), "
 LOCKSTEP_TARGETS = {"arms only": 6.0, "towel scene": 4.0}
 
 
-def thread_cpu_seconds(pid: int, comm: str) -> float:
-    """User + system CPU time [s] of the threads of process ``pid`` named ``comm`` (0 if none)."""
-    total = 0.0
+def thread_cpu_seconds(pid: int, comm: str) -> float | None:
+    """User + system CPU time [s] of the threads of process ``pid`` named ``comm`` (None if it has none)."""
+    times = []
     for task in Path(f"/proc/{pid}/task").iterdir():
         try:
             if (task / "comm").read_text().strip() == comm:
                 fields = (task / "stat").read_text().rsplit(")", 1)[1].split()
-                total += (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+                times.append((int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK"))
         except OSError:
             pass  # the thread ended meanwhile
-    return total
+    return sum(times) if times else None
 
 
 def holds(system: NodeSystem) -> int:
@@ -81,15 +81,16 @@ def holds(system: NodeSystem) -> int:
 
 
 def lockstep_cpu(system: NodeSystem) -> dict[str, float]:
-    """CPU seconds so far of the lockstep's processes and, in a composed process, of each node's loop thread."""
-    out = {}
-    for label in LOCKSTEP_PROCESSES:
-        if label in system.nodes:
-            out[label] = cpu_seconds(system.nodes[label].pid)
+    """CPU seconds so far of the lockstep's processes, their total, and in a composed process each loop thread's
+    (the in-process hand-off has the sim bridge's only: it runs the executors' control)."""
+    out = {label: cpu_seconds(system.nodes[label].pid) for label in LOCKSTEP_PROCESSES if label in system.nodes}
+    out["total"] = sum(out.values())
     if system.composed:
         pid = system.nodes[COMPOSED_LABEL].pid
         for node, comm in LOOP_THREADS.items():
-            out[f"  {node} loop thread"] = thread_cpu_seconds(pid, comm)
+            seconds = thread_cpu_seconds(pid, comm)
+            if seconds is not None:
+                out[f"  {node} loop thread"] = seconds
     return out
 
 
