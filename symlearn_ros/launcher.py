@@ -2,9 +2,10 @@
 
 ``launch``/``launch_ros`` are not available with the ROS wheels used here, so
 this module does what ``launch/symlearn.launch.py`` does on a ROS 2 install:
-one process per node (the same modules ``ros2 run symlearn_ros <node>`` runs),
-namespaces ``left``/``right`` for the two arm executors (robot K of several: its
-nodes under ``robotK``, :func:`node_specs`), and the parameters of
+one process per node (the same modules ``ros2 run symlearn_ros <node>`` runs;
+``composed``: each robot's sim bridge and arm executors in one process,
+:func:`compose_robots`), namespaces ``left``/``right`` for the two arm executors
+(robot K of several: its nodes under ``robotK``, :func:`node_specs`), and the parameters of
 ``config/symlearn.yaml`` (:func:`params_file`), handed to every node with
 ``--params-file``, followed by a second file with the session's own values
 (data directory, seed, ...). On top it gives the session a private
@@ -347,7 +348,7 @@ class NodeSystem:
         :mod:`symlearn_ros.nodes.composed_robot`), labelled :data:`COMPOSED_LABEL`; else each in its own.
     composed_over_dds : bool
         A composed process hands joint states and effort commands over DDS instead of in-process (its
-        ``--over-dds``: the measurement of docs/nodes.md, "Composed mode").
+        ``--over-dds``: the measurement of docs/nodes.md, "Composed mode (training)").
     """
 
     domain_id: int | None

@@ -11,7 +11,7 @@ answered by both arms before the step; the same floats as over DDS). The topics 
 for outside subscribers (``/joint_states`` always, the effort commands while one is matched), and
 everything else (services, actions, gripper commands, ``/clock``) goes over DDS as before. With
 ``--over-dds`` the hand-off goes over DDS too, within the process's one participant (for measurements;
-the figures: docs/nodes.md, "Composed mode").
+the figures: docs/nodes.md, "Composed mode (training)").
 Separate processes stay the default (``symlearn up``); ``symlearn up --composed`` starts one of these
 per robot. The ROS arguments (remappings, params files) apply to all three nodes; give the namespace
 with ``--robot``, not with ``-r __ns:=``, which would move every node of the process into it.
