@@ -81,10 +81,12 @@ def holds(system: NodeSystem) -> int:
 
 
 def lockstep_cpu(system: NodeSystem) -> dict[str, float]:
-    """CPU seconds so far of the lockstep's processes, their total, and in a composed process each loop thread's
+    """CPU seconds so far of the lockstep's processes, their total (of several), and in a composed process each loop
+    thread's
     (the in-process hand-off has the sim bridge's only: it runs the executors' control)."""
     out = {label: cpu_seconds(system.nodes[label].pid) for label in LOCKSTEP_PROCESSES if label in system.nodes}
-    out["total"] = sum(out.values())
+    if len(out) > 1:
+        out["total"] = sum(out.values())
     if system.composed:
         pid = system.nodes[COMPOSED_LABEL].pid
         for node, comm in LOOP_THREADS.items():
