@@ -405,10 +405,11 @@ SHARED_TOPIC = re.compile(r"^/(learner|demo_recorder|rosout|parameter_events)(/|
 
 
 def _learn(
-    tmp_path: Path, robots: int, fault: Callable[[NodeSystem], object] | None = None
+    tmp_path: Path, robots: int, fault: Callable[[NodeSystem], object] | None = None, composed: bool = False
 ) -> tuple[list[list[float]], float | None, Path, list[str], list[str]]:
-    """RSL on path_plane, 1 update x 2 rollouts, every rollout from a reset: (rewards per iteration, final
-    mean policy's reward, log folder, topics that no robot's namespace holds, nodes dead at the end).
+    """RSL on path_plane, 1 update x 2 rollouts, every rollout from a reset, on ``robots`` robots (``composed``:
+    each robot's sim bridge and executors in one process): (rewards per iteration, final mean policy's reward,
+    log folder, topics that no robot's namespace holds, nodes dead at the end).
 
     ``fault`` runs in a thread of its own from the run's start, with the node system."""
     from symlearn_msgs.msg import LearningProgress
@@ -419,7 +420,10 @@ def _learn(
     robot = robot_namespaces(robots)[-1]
     services = ("/learner/start_learning", "/demo_recorder/list", robot_name(robot, "/reward_evaluator/evaluate"))
     params = {"learner": {"reset_every_rollout": True}}
-    with node_system(tmp_path, params=params, wait_services=services, robots=robots) as (system, client):
+    with node_system(tmp_path, params=params, wait_services=services, robots=robots, composed=composed) as (
+        system,
+        client,
+    ):
         request = StartLearning.Request(
             strategy="RSL", task="path_plane", surface="plane", n_updates=1, n_rollouts=2, seed=5
         )
