@@ -12,18 +12,14 @@
 from __future__ import annotations
 
 import json
-import os
-import signal
 from pathlib import Path
 
 import numpy as np
 import pytest
-from nodesys import SymlearnUp
-from reliability_helpers import READY, Feedback, wait_for, write_teacher_demos
+from reliability_helpers import READY, wait_for
 from std_msgs.msg import Float64MultiArray
 from test_robots import _learn
-from test_supervision import _learn as _learn_in_process
-from test_supervision import _run_id
+from test_supervision import kill_mid_rollout, learning_system
 
 from symlearn_ros.launcher import (
     COMPOSED_LABEL,
@@ -35,7 +31,6 @@ from symlearn_ros.launcher import (
 )
 from symlearn_ros.nodes.composed_robot import member_namespaces
 from symlearn_ros.robot_names import remap_rules
-from symlearn_ros.ros_domain import pick_domain_id
 
 #: The ready line of each process of ``symlearn up --composed``: the sim bridge is the composed process's last node.
 COMPOSED_READY = {
@@ -96,21 +91,8 @@ def test_the_composed_robot_gives_the_rewards_of_separate_processes_float_for_fl
 # ================================================== 3. supervision of the composed process
 @pytest.fixture
 def composed_up(tmp_path):
-    write_teacher_demos(tmp_path / "data", "path_plane", 4)
-    domain = pick_domain_id()
-    os.environ["ROS_DOMAIN_ID"] = str(domain)
-    up = SymlearnUp(tmp_path, domain, "--composed")
-    try:
-        up.wait_ready(lines=COMPOSED_READY)
-        from symlearn_ros.ros_client import RosClient
-
-        with RosClient("composed_test") as client:
-            wait_for(
-                lambda: "/learner/start_learning" in dict(client.node.get_service_names_and_types()), 60, "the learner"
-            )
-            yield up, client
-    finally:
-        up.close()
+    with learning_system(tmp_path, "--composed", ready=COMPOSED_READY) as session:
+        yield session
 
 
 @pytest.mark.timeout(900)
@@ -119,27 +101,16 @@ def test_a_learning_run_completes_when_the_composed_robot_is_killed_mid_rollout(
 
     up, client = composed_up
     assert "composed (sim bridge and arm executors in one process per robot)" in up.output()
-    feedback = Feedback(client)
     seen: dict[str, int] = {"joint_states": 0, "effort": 0}
     client.subscribe(JointState, "/joint_states", lambda _m: seen.update(joint_states=seen["joint_states"] + 1))
     client.subscribe(
         Float64MultiArray, "/left_effort_controller/commands", lambda _m: seen.update(effort=seen["effort"] + 1)
     )
-    log = tmp_path / "learn.out"
-    learn = _learn_in_process(up, 21, log)
-    try:
-        run_id = _run_id(learn, log)
-        feedback.wait_mid_rollout(set())
+
+    def published() -> None:
         wait_for(lambda: seen["joint_states"] > 0 and seen["effort"] > 0, 60, "joint states and effort commands")
-        pid = up.pids()[COMPOSED_LABEL]
-        os.kill(pid, signal.SIGKILL)
-        learn.wait(timeout=600)
-        out = log.read_text()
-        assert learn.returncode == 0 and f"run {run_id} completed" in out, out + up.output()
-    finally:
-        if learn.poll() is None:
-            learn.kill()
-            learn.wait()
+
+    run_id, pid = kill_mid_rollout(up, client, 21, tmp_path / "learn.out", COMPOSED_LABEL, published)
     state = json.loads((up.data / "runs" / run_id / "state.json").read_text())
     assert state["status"] == "completed" and [h["update_index"] for h in state["history"]] == [0, 1]
     assert f"{COMPOSED_LABEL} exited (killed by SIGKILL); restarting it" in up.output()

@@ -29,6 +29,8 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -307,15 +309,18 @@ def test_no_node_outlives_symlearn_up(tmp_path, sig):
 
 
 # ============================================ 4. learning through node deaths
-@pytest.fixture(scope="module")
-def system(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("supervised")
+@contextmanager
+def learning_system(
+    tmp: Path, *up_args: str, ready: dict[str, str] | None = None
+) -> Iterator[tuple[SymlearnUp, object]]:
+    """``symlearn up UP_ARGS`` on a free domain with path_plane demos, once ``ready`` (default: every node's ready
+    line) and the learner are there: (the session, a RosClient on its domain)."""
     write_teacher_demos(tmp / "data", "path_plane", 4)
     domain = pick_domain_id()
     os.environ["ROS_DOMAIN_ID"] = str(domain)
-    up = SymlearnUp(tmp, domain)
+    up = SymlearnUp(tmp, domain, *up_args)
     try:
-        up.wait_ready()
+        up.wait_ready(lines=ready)
         from symlearn_ros.ros_client import RosClient
 
         with RosClient("supervision_test") as client:
@@ -325,6 +330,12 @@ def system(tmp_path_factory):
             yield up, client
     finally:
         up.close()
+
+
+@pytest.fixture(scope="module")
+def system(tmp_path_factory):
+    with learning_system(tmp_path_factory.mktemp("supervised")) as session:
+        yield session
 
 
 def _learn(up: SymlearnUp, seed: int, log: Path) -> subprocess.Popen:
@@ -367,16 +378,17 @@ def _run_id(learn: subprocess.Popen, log: Path) -> str:
     return wait_for(started, 120, "the run to start")
 
 
-@pytest.mark.parametrize("victim, seed", [("left_arm_executor", 11), ("sim_bridge", 12), ("learner", 13)])
-def test_a_learning_run_completes_when_a_node_is_killed_mid_rollout(system, tmp_path, victim, seed):
-    up, client = system
+def kill_mid_rollout(
+    up: SymlearnUp, client, seed: int, log: Path, victim: str, before_kill: Callable[[], object] = lambda: None
+) -> tuple[str, int]:
+    """Start a ``symlearn learn`` run (:func:`_learn`), SIGKILL ``victim`` in the middle of a rollout (after
+    ``before_kill()``), and check that the run completes with no other command: (run id, the victim's pid)."""
     feedback = Feedback(client)
-    log = tmp_path / "learn.out"
     learn = _learn(up, seed, log)
     try:
         run_id = _run_id(learn, log)
-        run_dir = up.data / "runs" / run_id
         feedback.wait_mid_rollout(set())
+        before_kill()
         pid = up.pids()[victim]
         os.kill(pid, signal.SIGKILL)
         learn.wait(timeout=480)
@@ -386,6 +398,16 @@ def test_a_learning_run_completes_when_a_node_is_killed_mid_rollout(system, tmp_
         if learn.poll() is None:
             learn.kill()
             learn.wait()
+    return run_id, pid
+
+
+@pytest.mark.parametrize("victim, seed", [("left_arm_executor", 11), ("sim_bridge", 12), ("learner", 13)])
+def test_a_learning_run_completes_when_a_node_is_killed_mid_rollout(system, tmp_path, victim, seed):
+    up, client = system
+    log = tmp_path / "learn.out"
+    run_id, pid = kill_mid_rollout(up, client, seed, log, victim)
+    out = log.read_text()
+    run_dir = up.data / "runs" / run_id
     state = json.loads((run_dir / "state.json").read_text())
     assert state["status"] == "completed" and [h["update_index"] for h in state["history"]] == [0, 1]
     assert (run_dir / "report.md").is_file()
