@@ -124,10 +124,12 @@ class RolloutDispatcher:
         if up and before is False:
             self.log.info(f"{name} is up: it takes rollouts")
         elif not up:  # at start (not up yet) for information; later a warning
-            (self.log.info if before is None else self.log.warning)(
-                f"{name} is {'not up yet' if before is None else 'down'} (its clock is silent or an executor's "
-                "action server is gone): its rollouts go to the other robots"
-            )
+            why = "(its clock is silent or an executor's action server is gone): its rollouts go to the other robots"
+            # One call site per severity: an rclpy logger raises if a call site's severity changes.
+            if before is None:
+                self.log.info(f"{name} is not up yet {why}")
+            else:
+                self.log.warning(f"{name} is down {why}")
         with self._changed:
             self._up[robot] = up
             self._changed.notify_all()

@@ -210,6 +210,21 @@ def test_a_robot_that_is_down_takes_no_rollout_and_takes_them_again_once_back(ca
         dispatcher.close()
 
 
+def test_the_dispatcher_logs_not_up_down_and_up_through_an_rclpy_logger():
+    """The learner's logger is an rclpy one, which raises if one call site logs at two severities."""
+    import rclpy.logging
+
+    robots = [Scorer(), Scorer()]
+    robots[1].up = False
+    dispatcher = RolloutDispatcher(robots, threading.Event(), rclpy.logging.get_logger("dispatch_test"))
+    try:
+        for up in (False, True, False, True):  # not up yet (info), up, down (warning), up
+            robots[1].up = up
+            dispatcher.watch()
+    finally:
+        dispatcher.close()
+
+
 def test_a_rollout_its_robot_went_down_in_is_handed_to_another_robot_with_the_same_result(caplog):
     """Robot 1 goes down in its first rollout (raises RobotDown): that rollout is run again on robot 0, which
     gives it the score it gives any rollout of that index; robot 1 takes no further one."""
