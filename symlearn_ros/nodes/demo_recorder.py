@@ -264,7 +264,10 @@ class DemoRecorder(RtLoopNode):
             response.success = True
         except ValueError as exc:
             response.success, response.message = False, str(exc)
-        (self.get_logger().info if response.success else self.get_logger().warning)(response.message)
+        if response.success:  # one call site per severity: an rclpy logger raises if a call site's changes
+            self.get_logger().info(response.message)
+        else:
+            self.get_logger().warning(response.message)
         return response
 
     # ------------------------------------------------------------ manage
