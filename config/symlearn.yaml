@@ -24,6 +24,7 @@ sim_bridge:
     command_timeout: 0.5          # [s, wall] lockstep: wait for an arm's command before holding its last one
     watchdog_timeout: 0.1         # [s, sim] without a command before an arm is held
     clock_rate: 100.0             # [Hz, sim]
+    joint_state_rate: 100.0       # [Hz, sim] composed_robot outside demonstrations (over DDS: every step)
     camera_rate: 5.0              # [Hz, sim] while a towel scene is loaded
     camera_noise: true
     seed: 0

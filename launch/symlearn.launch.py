@@ -2,6 +2,7 @@
 
     ros2 launch symlearn_ros symlearn.launch.py [use_sim_time:=true] [mode:=lockstep|realtime]
         [data_dir:=symlearn_data] [params_file:=<share>/config/symlearn.yaml] [robots:=1] [nodes:=LIST]
+        [composed:=false]
 
 The simulated robot (sim_bridge, with its camera node sim_camera), the
 robot's TF (robot_state_publisher), one arm
@@ -10,15 +11,20 @@ the reward evaluator and the learner, each with the params file; the launch
 arguments go to every node under ``/**``, so they override the params file's
 ``/**`` keys (its node sections hold everything else). ``robots:=N`` starts N
 robots, robot K's nodes under ``/robotK`` with its remapping rules, and ``nodes:=``
-a selection, both as ``symlearn up --robots N --nodes LIST`` does: the nodes,
+a selection, both as ``symlearn up --robots N --nodes LIST`` does, and ``composed:=true``
+each robot's sim bridge and arm executors in one process (``composed_robot``, for
+training), as ``symlearn up --composed``: the nodes,
 namespaces, remapping rules and robot parameters come from the launcher's own
-table (:func:`symlearn_ros.launcher.node_specs`, :func:`~symlearn_ros.launcher.select_nodes`,
-:func:`~symlearn_ros.launcher.shared_params`, :func:`~symlearn_ros.launcher.session_params`).
+table (:func:`symlearn_ros.launcher.node_specs`, :func:`~symlearn_ros.launcher.compose_robots`,
+:func:`~symlearn_ros.launcher.select_nodes`, :func:`~symlearn_ros.launcher.shared_params`,
+:func:`~symlearn_ros.launcher.session_params`). A composed process's nodes get their own
+sections in a params file written for it (a dict would reach all three under ``/**``).
 A node that exits is restarted, and the learner then resumes the run it was on,
 as under ``symlearn up``. Nodes are not renamed: ``sim_bridge``'s process holds
 more than one node, and a name given here would rename them all.
 """
 
+import tempfile
 from pathlib import Path
 from typing import List  # noqa: UP035 (launch accepts typing.List[str], not list[str], as a value type)
 
@@ -30,7 +36,7 @@ from launch_ros.parameter_descriptions import ParameterValue
 from launch_ros.substitutions import FindPackageShare
 
 from launch import LaunchDescription
-from symlearn_ros.launcher import node_specs, select_nodes, session_params, shared_params
+from symlearn_ros.launcher import compose_robots, node_specs, select_nodes, session_params, shared_params
 
 PACKAGE = "symlearn_ros"
 #: Seconds before a node that exited is started again.
@@ -53,6 +59,7 @@ def launch_nodes(context) -> list[Node]:
     wanted = [name for name in LaunchConfiguration("nodes").perform(context).split(",") if name.strip()]
     params_file = LaunchConfiguration("params_file").perform(context)
     specs = node_specs(robots)
+    specs = compose_robots(specs) if LaunchConfiguration("composed").perform(context) == "true" else specs
     specs = select_nodes(specs, [name.strip() for name in wanted]) if wanted else specs
     own = session_params(specs, shared_params(robots), yaml.safe_load(Path(params_file).read_text()))
     session = {
@@ -63,26 +70,38 @@ def launch_nodes(context) -> list[Node]:
         "sim_bridge": {"mode": ParameterValue(LaunchConfiguration("mode"), value_type=str)},
         "learner": {"resume_interrupted": True},
     }
-    return [
-        Node(
-            package=PACKAGE,
-            executable=spec.executable,
-            namespace=spec.namespace or None,
-            remappings=[tuple(rule.split(":=", 1)) for rule in spec.remaps],
-            parameters=[
-                params_file,
-                {
-                    **{key: typed(value) for key, value in own[spec.fqn]["ros__parameters"].items()},
-                    **session,
-                    **by_kind.get(spec.kind, {}),
-                },
-            ],
-            output="screen",
-            respawn=True,
-            respawn_delay=RESPAWN_DELAY,
+    nodes = []
+    for spec in specs:
+        if spec.members:  # the process sets its nodes' namespaces from --robot; their values by node name
+            namespace, arguments = None, ["--robot", spec.robot] if spec.robot else []
+            members = members_params_file({m.fqn: own[m.fqn] for m in spec.members})
+            parameters = [params_file, members, {**session, **by_kind["sim_bridge"]}]
+        else:
+            namespace, arguments = spec.namespace or None, []
+            values = {key: typed(value) for key, value in own[spec.fqn]["ros__parameters"].items()}
+            parameters = [params_file, {**values, **session, **by_kind.get(spec.kind, {})}]
+        nodes.append(
+            Node(
+                package=PACKAGE,
+                executable=spec.executable,
+                namespace=namespace,
+                arguments=arguments,
+                remappings=[tuple(rule.split(":=", 1)) for rule in spec.remaps],
+                parameters=parameters,
+                output="screen",
+                respawn=True,
+                respawn_delay=RESPAWN_DELAY,
+            )
         )
-        for spec in specs
-    ]
+    return nodes
+
+
+def members_params_file(sections: dict) -> str:
+    """A params file of a composed process's nodes' own sections (a later file's section wins over an earlier's);
+    its path."""
+    with tempfile.NamedTemporaryFile("w", prefix="symlearn_composed_", suffix=".yaml", delete=False) as f:
+        yaml.safe_dump(sections, f, sort_keys=False)
+    return f.name
 
 
 def generate_launch_description() -> LaunchDescription:
@@ -116,6 +135,13 @@ def generate_launch_description() -> LaunchDescription:
             default_value="",
             description="start only these nodes (comma-separated labels, kinds such as sim_bridge, robot namespaces "
             "such as robot1, or the groups shared and robots; default: all), as symlearn up --nodes",
+        ),
+        DeclareLaunchArgument(
+            "composed",
+            default_value="false",
+            choices=["true", "false"],
+            description="each robot's sim bridge and arm executors in one process (training), as symlearn up "
+            "--composed",
         ),
     ]
     return LaunchDescription([*arguments, OpaqueFunction(function=launch_nodes)])

@@ -9,7 +9,8 @@ reset both times are counted from the reset's own sim time (the approach
 begins halfway to the start), never from when the learner read the clock,
 so that a run repeats step for step (docs/design.md section 6). When one
 arm fails (refused, aborted, or no result ``result_grace`` sim seconds after
-the last sample, i.e. an executor that died or hangs), the other arm's goal is
+the last sample, i.e. an executor that died or hangs; or a sim that started
+again, whose clock went back), the other arm's goal is
 cancelled at once so that it holds instead of executing its half alone. The :class:`Failure` kind decides about a second
 attempt: a path refused for good is not tried again (it would be refused
 again), a start too soon is tried with twice the approach time, a busy
@@ -304,6 +305,7 @@ class DualArmRollouts:
             With the kind of the first failure; the goals sent are cancelled first.
         """
         self._wait_for_robot()
+        restarts = self.clock.restarts
         motion_start = 0.0  # without a reset: the approach begins when the goal arrives
         if request.reset_scene or request.reset_arms:
             reset_time = self.backend.reset(request.task, request.seed)
@@ -319,7 +321,7 @@ class DualArmRollouts:
             for arm, path in (("left", request.left), ("right", request.right)):
                 goals[arm] = self.backend.send_goal(self._goal(request, arm, path, start, motion_start))
             self._wait_accepted(goals)
-            results = self._wait_results(goals, start + request.duration + self.settings.result_grace)
+            results = self._wait_results(goals, start + request.duration + self.settings.result_grace, restarts)
         except RolloutFailed:
             self._cancel(goals)
             raise
@@ -373,12 +375,16 @@ class DualArmRollouts:
             if not accepted:
                 raise RolloutFailed(f"{arm} executor rejected the rollout", Failure.BUSY)
 
-    def _wait_results(self, goals: dict[str, GoalInFlight], due: float) -> dict[str, ArmResult]:
+    def _wait_results(self, goals: dict[str, GoalInFlight], due: float, restarts: int) -> dict[str, ArmResult]:
         """Both results, or the first failure; results are due by sim time ``due`` [s] (the wall
-        time-out covers a sim that stopped too)."""
+        time-out covers a sim that stopped too); ``restarts``: the clock's :attr:`~SimClock.restarts` when the
+        attempt began (a sim that started again since fails the attempt at once)."""
         results = {arm: g.result for arm, g in goals.items()}
         for f in results.values():
             f.add_done_callback(lambda _f: self.clock.notify())
+
+        def restarted() -> bool:  # the sim started again: the executors will not finish the goals on its new clock
+            return self.clock.restarts != restarts
 
         def past_due() -> bool:
             now = self.clock.now
@@ -389,13 +395,17 @@ class DualArmRollouts:
 
         timeout = self.settings.rollout_timeout
         self.clock.wait(
-            lambda: _first_failure(results) is not None or all_in() or past_due() or self._gone(), timeout, alarm=due
+            lambda: _first_failure(results) is not None or all_in() or past_due() or self._gone() or restarted(),
+            timeout,
+            alarm=due,
         )
         failure = _first_failure(results)
         if failure is not None:
             raise failure
         if not all_in() and self._gone():
             raise RobotDown("the robot went down during the rollout")
+        if not all_in() and restarted():
+            raise RolloutFailed("the sim restarted during the rollout (its clock went back)")
         if not all_in():
             reason = (
                 f"no result {self.settings.result_grace:.1f} s (sim time) after the rollout's end"

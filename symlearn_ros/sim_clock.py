@@ -23,18 +23,30 @@ class SimClock:
         self._now: float | None = None
         self._last_tick = -math.inf
         self._alarms: list[float] = []  # per waiter: the sim time from which on ticks wake it
+        self._restarts = 0
 
     def tick(self, sim_time: float) -> None:
-        """Record a sim time [s] received now; wake the waiters whose alarm it reaches."""
+        """Record a sim time [s] received now; wake the waiters whose alarm it reaches (every waiter if the clock
+        went back: :attr:`restarts`)."""
         with self._changed:
+            went_back = self._now is not None and sim_time < self._now
             self._now, self._last_tick = sim_time, time.monotonic()
-            if self._alarms and sim_time >= min(self._alarms):
+            if went_back:
+                self._restarts += 1
+                self._changed.notify_all()
+            elif self._alarms and sim_time >= min(self._alarms):
                 self._changed.notify_all()
 
     @property
     def now(self) -> float | None:
         """The latest sim time [s], None before the first tick."""
         return self._now
+
+    @property
+    def restarts(self) -> int:
+        """How often the clock went back: a robot's clock only goes forward (a reset keeps counting), so each is a
+        simulator (or robot driver) that started again, and the goals it had are gone."""
+        return self._restarts
 
     def silent_for(self) -> float:
         """Wall seconds since the last tick (inf before the first)."""

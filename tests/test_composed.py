@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from nodesys import node_system
 from reliability_helpers import READY, wait_for
 from std_msgs.msg import Float64MultiArray
 from test_robots import _learn
@@ -116,3 +117,60 @@ def test_a_learning_run_completes_when_the_composed_robot_is_killed_mid_rollout(
     assert f"{COMPOSED_LABEL} exited (killed by SIGKILL); restarting it" in up.output()
     wait_for(lambda: up.pids()[COMPOSED_LABEL] != pid, 30, "the new pid in the session file")
     assert Path(up.logs / f"{COMPOSED_LABEL}.log").read_text().count("simulating both arms") == 2
+
+
+# ================================================== 4. the joint states outside subscribers get
+def _stamps_while(client, action) -> list[float]:
+    """The stamps [s, sim] of the /joint_states messages that arrive while ``action()`` runs."""
+    from sensor_msgs.msg import JointState
+
+    from symlearn_ros.nodes.common import CONTROL_QOS
+
+    stamps: list[float] = []
+    sub = client.subscribe(
+        JointState,
+        "/joint_states",
+        lambda m: stamps.append(m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec),
+        CONTROL_QOS,
+    )
+    try:
+        action()
+    finally:
+        client.node.destroy_subscription(sub)
+    return stamps
+
+
+def _spacings_in_steps(stamps: list[float], step: float = 1.0 / 500.0) -> set[int]:
+    """The spacings of consecutive stamps, in control steps (each a whole number of them)."""
+    steps = np.diff(stamps) / step
+    np.testing.assert_allclose(steps, np.round(steps), atol=1e-6)
+    return set(np.round(steps).astype(int).tolist())
+
+
+@pytest.mark.timeout(300)
+def test_outside_subscribers_get_the_joint_states_at_100_hz_and_every_step_of_a_demonstration(tmp_path):
+    """In-process the executors take every state; /joint_states goes out at ``joint_state_rate`` (100 Hz: every
+    5th step at 500 Hz), as ros2_control's joint_state_broadcaster does, and every step while a demonstration
+    plays (the recorder's input)."""
+    import time
+
+    from symlearn_msgs.action import Demonstrate
+    from symlearn_msgs.srv import ResetSim
+
+    with node_system(tmp_path, [COMPOSED_LABEL], wait_services=("/sim_bridge/reset",), composed=True) as (
+        system,
+        client,
+    ):
+        request = ResetSim.Request(task="path_plane", seed=0, demo_index=0, demo_count=2)
+        assert client.call(ResetSim, "/sim_bridge/reset", request).success
+        before = _stamps_while(client, lambda: time.sleep(3.0))
+        goal = Demonstrate.Goal(task="path_plane", seed=0, index=0, count=2)
+        results = []
+        during = _stamps_while(
+            client, lambda: results.append(client.send_goal(Demonstrate, "/sim_bridge/demonstrate", goal, 120)[1])
+        )
+        log = (system.log_dir / f"{COMPOSED_LABEL}.log").read_text()
+    assert len(before) >= 3 and _spacings_in_steps(before) == {5}, before
+    assert results[0].success, results[0].message
+    assert 1 in _spacings_in_steps(during), "no two joint states one control step apart in a demonstration"
+    assert "/joint_states every 5 steps (in-process hand-off), every step in a demonstration" in log

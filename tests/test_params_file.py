@@ -200,9 +200,31 @@ def test_robots_2_launches_the_nodes_namespaces_remaps_and_robot_parameters_of_s
         assert learner["robots"] == recorder["robots"] == ["robot0", "robot1"] and learner["reset_every_rollout"]
 
 
+@pytest.mark.parametrize("robots", ["1", "2"])
+def test_composed_true_launches_each_robots_composed_process_as_symlearn_up_composed(launch_file, tmp_path, robots):
+    """``composed:=true``: one ``composed_robot`` per robot where its sim bridge was, with ``--robot``, the robot's
+    remapping rules, and its three nodes' own sections (by node name) in a params file of their own."""
+    _, nodes = _launch(launch_file, robots=robots, composed="true")
+    system = NodeSystem(None, tmp_path, robots=int(robots), composed=True)
+    assert [n.kwargs["executable"] for n in nodes] == [s.executable for s in system.specs]
+    session = session_params(system.specs, system.params, yaml.safe_load(PARAMS_FILE.read_text()))
+    composed = [(n, s) for n, s in zip(nodes, system.specs) if s.members]
+    assert len(composed) == int(robots) and all(n.kwargs["executable"] == "composed_robot" for n, _ in composed)
+    for node, spec in composed:
+        assert node.kwargs["namespace"] is None and node.kwargs["respawn"] is True
+        assert node.kwargs["arguments"] == (["--robot", spec.robot] if spec.robot else [])
+        assert [f"{a}:={b}" for a, b in node.kwargs["remappings"]] == list(spec.remaps)
+        first, members, wildcard = node.kwargs["parameters"]
+        assert first == str(PARAMS_FILE) and set(wildcard) == {"use_sim_time", "data_dir", "mode"}
+        sections = yaml.safe_load(Path(members).read_text())
+        Path(members).unlink()
+        assert list(sections) == [m.fqn for m in spec.members]
+        assert sections == {m.fqn: session[m.fqn] for m in spec.members}
+
+
 def test_the_launch_file_declares_its_arguments_and_passes_them_where_they_take_effect(launch_file):
     declared_args, nodes = _launch(launch_file, robots="2")
-    assert set(declared_args) == {"use_sim_time", "mode", "data_dir", "params_file", "robots", "nodes"}
+    assert set(declared_args) == {"use_sim_time", "mode", "data_dir", "params_file", "robots", "nodes", "composed"}
     # A launch file passes dict parameters under /**, which lose to a key in a node's own section of the params
     # file: for a node with a section there, every key the launch file sets is under /** there.
     sections = yaml.safe_load(PARAMS_FILE.read_text())

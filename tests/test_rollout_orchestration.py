@@ -58,10 +58,16 @@ class FakeRobot:
         Per evaluation, a reward, or an exception to raise (default: -1.0).
     ticking : bool
         Whether the sim clock runs (False: a sim that is down).
+    start : float
+        The sim time of the first tick [s] (:meth:`restart_clock` starts it again from 0).
     """
 
     def __init__(
-        self, arms: list[dict[str, object]] | None = None, rewards: list[object] | None = None, ticking: bool = True
+        self,
+        arms: list[dict[str, object]] | None = None,
+        rewards: list[object] | None = None,
+        ticking: bool = True,
+        start: float = 0.0,
     ) -> None:
         self.clock = SimClock()
         self.arms = list(arms or [])
@@ -74,16 +80,20 @@ class FakeRobot:
         self.reset_times: list[float] = []
         self.evaluated = 0
         self._running = ticking
+        self._t = start
         self.servers = True  # the executors' action servers are there
         self._ticker = threading.Thread(target=self._tick, daemon=True)
         self._ticker.start()
 
     def _tick(self) -> None:
-        t = 0.0
         while self._running:
-            self.clock.tick(t)
-            t += TICK
+            self.clock.tick(self._t)
+            self._t += TICK
             time.sleep(TICK_WALL)  # pacing: the sim runs at ten times real time
+
+    def restart_clock(self) -> None:
+        """The sim starts again: its clock goes on from 0."""
+        self._t = 0.0
 
     def close(self) -> None:
         self._running = False
@@ -228,6 +238,39 @@ def test_an_executor_that_gives_no_result_is_timed_out_on_sim_time(robot, caplog
     assert score is not None and fake.attempts == 2
     assert "attempt 1 failed: left execute: no result 1.0 s (sim time) after the rollout's end" in caplog.text
     assert (0, "left") in fake.cancelled
+
+
+def test_a_sim_that_starts_again_mid_rollout_fails_the_attempt_at_once_and_the_rollout_is_tried_again(robot, caplog):
+    """A respawned simulator (a composed robot killed mid-rollout: its executors' goals are gone with it) starts its
+    clock from 0; the results of the goals sent before are not waited for, on the new clock or the wall time-out."""
+    fake = robot([{"left": HANG, "right": HANG}], start=50.0)
+
+    def restart_once_both_goals_are_out() -> None:
+        while len(fake.goals) < 2:
+            time.sleep(0.001)
+        fake.restart_clock()
+
+    threading.Thread(target=restart_once_both_goals_are_out, daemon=True).start()
+    with caplog.at_level(logging.WARNING):
+        score = rollouts(fake).score(request())
+    assert score is not None and fake.attempts == 2 and fake.evaluated == 1
+    assert "attempt 1 failed: the sim restarted during the rollout (its clock went back)" in caplog.text
+    assert {(0, "left"), (0, "right")} <= set(fake.cancelled)
+    assert fake.sent_at[2] < fake.sent_at[0]  # the second try on the new clock
+
+
+def test_the_sim_clock_counts_the_times_it_went_back_and_wakes_every_wait_then():
+    clock = SimClock()
+    woken = threading.Event()
+    threading.Thread(target=lambda: clock.wait(lambda: clock.restarts > 0, 5.0, alarm=100.0) and woken.set()).start()
+    for t in (1.0, 2.0, 2.0, 3.0):  # forward, or the same time again: no restart
+        clock.tick(t)
+    assert clock.restarts == 0 and not woken.wait(0.2)
+    clock.tick(0.0)
+    assert woken.wait(1.0) and clock.restarts == 1
+    clock.tick(0.5)
+    clock.tick(0.1)
+    assert clock.restarts == 2
 
 
 def test_a_goal_without_answer_is_timed_out_and_the_accepted_arm_cancelled(robot, caplog):

@@ -16,7 +16,16 @@ import pytest
 import yaml
 from ament_index_python.packages import get_package_prefix, get_package_share_directory
 
-NODES = ["sim_bridge", "arm_executor", "demo_recorder", "learner", "reward_evaluator", "robot_state_publisher"]
+#: The node executables; composed_robot is a robot's sim bridge and arm executors in one process (--composed).
+NODES = [
+    "sim_bridge",
+    "arm_executor",
+    "demo_recorder",
+    "learner",
+    "reward_evaluator",
+    "robot_state_publisher",
+    "composed_robot",
+]
 
 
 def resolve_package_uri(uri: str) -> Path:

@@ -65,6 +65,10 @@ from symlearn_ros.nodes.rt_loop import FastTake, RtLoopNode
 from symlearn_ros.robot.model import ARMS, DualArmModel, find_robot_dir
 from symlearn_ros.robot.rollout_execution import ArmRolloutExecutor, RolloutOutcome, StartTooSoon
 
+#: In-process (composed): control steps between two looks at whether the effort topic has a subscriber (the
+#: publication follows a new one within 0.1 s at 500 Hz; the look is a graph query, too dear for every step).
+MATCH_CHECK_PERIOD = 50
+
 PARAMS = [
     Param(
         "arm",
@@ -239,6 +243,8 @@ class ArmExecutor(RtLoopNode):
             Float64MultiArray, f"/{arm}_effort_controller/commands", CONTROL_QOS
         )
         self.in_process = in_process
+        self.controls = 0  # calls of control()
+        self.effort_matched = False  # in-process: whether the effort topic had a subscriber at the last look
         if in_process:
             self.running = True
         else:
@@ -285,7 +291,10 @@ class ArmExecutor(RtLoopNode):
                 self.state_arrived.set()
             if self.executor_core.done or self.executor_core.failure or self.trajectories.ended():
                 self.finished.set()
-        if not self.in_process or self.pub_effort.get_subscription_count() > 0:
+        if self.in_process and self.controls % MATCH_CHECK_PERIOD == 0:  # a graph query: not every step
+            self.effort_matched = self.pub_effort.get_subscription_count() > 0
+        self.controls += 1
+        if not self.in_process or self.effort_matched:
             self.pub_effort.publish(self.effort_codec.encode(tau, stamp_ns))
         return tau
 

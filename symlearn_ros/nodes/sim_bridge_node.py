@@ -107,6 +107,14 @@ PARAMS = [
     ),
     Param("clock_rate", 100.0, "rate of /clock messages [Hz of sim time]", range=(1.0, 1000.0)),
     Param(
+        "joint_state_rate",
+        100.0,
+        "rate of /joint_states [Hz of sim time] while the arm executors take every state in-process "
+        "(composed_robot) and no demonstration plays (then: every control step); the recorder keeps 100 Hz, TF "
+        "50 Hz. Executors over DDS need every state: it is then published at the control rate whatever this says",
+        range=(1.0, 10000.0),
+    ),
+    Param(
         "camera_rate",
         5.0,
         "rate of the Kinect images [Hz of sim time] while a towel scene is loaded",
@@ -416,6 +424,11 @@ class SimBridge(RtLoopNode):
         ]
         self.effort_codec = EffortCommandCodec(7)
         self.state_codec = JointStateCodec(self.model.joint_names)
+        # The in-process hand-off gives the executors every state; outside subscribers get them as ros2_control's
+        # joint_state_broadcaster publishes them, at a rate of their own. Over DDS the lockstep needs every state.
+        self.state_period = (
+            max(1, round(1.0 / (p["joint_state_rate"] * self.world.control_dt))) if self.arm_controllers else 1
+        )
         self.fast = FastTake(self.rt_node, self.cmd_subs + grippers)
         self.commands = [np.zeros(7), np.zeros(7)]
         self.command_time = [-np.inf, -np.inf]
@@ -426,12 +439,18 @@ class SimBridge(RtLoopNode):
         self._start_loop("sim_loop")
         self.get_logger().info(
             f"simulating both arms at {p['control_rate']:.0f} Hz ({p['mode']}), "
-            f"{len(self.model.joint_names)} joints, scene: {p['task'] or 'arms only'}"
+            f"{len(self.model.joint_names)} joints, scene: {p['task'] or 'arms only'}; /joint_states "
+            + (
+                f"every {self.state_period} steps (in-process hand-off), every step in a demonstration"
+                if self.state_period > 1
+                else "every step"
+            )
         )
 
     # ------------------------------------------------------------------ loop
     def _publish_state(self) -> None:
-        """Joint states (and, at their rates, /clock and the Kinect images) of the current step.
+        """Joint states (every step, or at ``joint_state_rate`` with the in-process hand-off), /clock and the
+        Kinect images (at their rates) of the current step.
 
         The cloth is stepped to the arms' state right after it is published, while the executors compute
         their commands, and before the images of that step are rendered.
@@ -439,9 +458,10 @@ class SimBridge(RtLoopNode):
         w = self.world
         stamp = sec_to_time(w.time)
         self.state_ns = time_to_ns(stamp)
-        self.pub_joints.publish(
-            self.state_codec.encode(stamp.sec, stamp.nanosec, w.arms.q, w.arms.dq, np.concatenate(self.applied))
-        )
+        if self.state_period == 1 or w.teaching or self.steps % self.state_period == 0:
+            self.pub_joints.publish(
+                self.state_codec.encode(stamp.sec, stamp.nanosec, w.arms.q, w.arms.dq, np.concatenate(self.applied))
+            )
         period = max(1, round(1.0 / (self.p["clock_rate"] * w.control_dt)))
         if self.steps % period == 0:
             self.pub_clock.publish(Clock(clock=stamp))
