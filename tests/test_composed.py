@@ -11,6 +11,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -19,7 +20,7 @@ import pytest
 from nodesys import node_system
 from reliability_helpers import READY, wait_for
 from std_msgs.msg import Float64MultiArray
-from test_robots import _learn
+from test_robots import _learn, assert_same_rewards, late_rollouts
 from test_supervision import kill_mid_rollout, learning_system
 
 from symlearn_ros.launcher import (
@@ -76,12 +77,12 @@ def test_each_of_two_robots_has_a_composed_process_with_its_namespace_and_remapp
 # ================================================== 2. the same rewards over DDS
 @pytest.mark.timeout(1200)
 def test_the_composed_robot_gives_the_rewards_of_separate_processes_float_for_float(tmp_path):
-    separate, separate_mean, _, _, _ = _learn(tmp_path / "separate", 1)
+    separate, separate_mean, separate_logs, _, _ = _learn(tmp_path / "separate", 1)
     composed, composed_mean, logs, _, dead = _learn(tmp_path / "composed", 1, composed=True)
     two, two_mean, two_logs, unshared, two_dead = _learn(tmp_path / "two", 2, composed=True)
     assert dead == two_dead == [] and np.all(np.isfinite(np.array(separate)))
-    assert composed == separate and composed_mean == separate_mean, (composed, separate)
-    assert two == separate and two_mean == separate_mean, (two, separate)
+    assert_same_rewards(composed, separate, composed_mean, separate_mean, late_rollouts(logs, separate_logs))
+    assert_same_rewards(two, separate, two_mean, separate_mean, late_rollouts(two_logs, separate_logs))
     log = (logs / f"{COMPOSED_LABEL}.log").read_text()
     assert "simulating both arms" in log and "left arm executor ready" in log and "holding the last one" not in log
     assert unshared == [], f"robot-side topics outside the robots' namespaces: {unshared}"
@@ -174,3 +175,34 @@ def test_outside_subscribers_get_the_joint_states_at_100_hz_and_every_step_of_a_
     assert results[0].success, results[0].message
     assert 1 in _spacings_in_steps(during), "no two joint states one control step apart in a demonstration"
     assert "/joint_states every 5 steps (in-process hand-off), every step in a demonstration" in log
+
+
+@pytest.mark.timeout(300)
+def test_a_goal_that_comes_after_the_instant_it_was_timed_from_is_logged_as_not_repeatable(tmp_path):
+    """A goal timed from a reset (its approach to begin at a sim time) planned once that time has passed starts from
+    the arm's state of the moment, not from its hold point: the executor says so (a run with this seed then need not
+    repeat); one still to come is planned from the hold point without a word."""
+    from symlearn_msgs.action import ExecuteRollout
+    from symlearn_msgs.srv import ResetSim
+    from symlearn_ros.nodes.rollout_backend import goal_message
+    from symlearn_ros.rollout_orchestration import ArmGoal
+
+    with node_system(tmp_path, [COMPOSED_LABEL], wait_services=("/sim_bridge/reset",), composed=True) as (
+        system,
+        client,
+    ):
+        reset = client.call(ResetSim, "/sim_bridge/reset", ResetSim.Request(task="path_plane"))
+        assert reset.success
+        t_reset = reset.stamp.sec + 1e-9 * reset.stamp.nanosec
+        wait_for(lambda: client.sim_time() > t_reset + 0.5, 60, "half a sim second after the reset")
+        points = np.array([[0.65, 0.25, 0.25], [0.66, 0.25, 0.25]])
+        for rollout_id, motion_start in (("late-i0000-r000", t_reset + 0.2), ("on-time-i0000-r001", None)):
+            start = client.sim_time() + 3.0
+            goal = ArmGoal(rollout_id, "left", start, 0.1, points, np.array([0.0, 1.0, 0.0, 0.0]), False)
+            goal = dataclasses.replace(goal, motion_start=motion_start or start - 1.0)
+            client.send_goal(ExecuteRollout, "/left/arm_executor/execute_rollout", goal_message(goal), 120)
+            done = client.sim_time()
+            wait_for(lambda: client.sim_time() > done + 2.0, 60, "the arm to come to rest and hold")
+        log = (system.log_dir / f"{COMPOSED_LABEL}.log").read_text()
+    assert late_rollouts(system.log_dir) == {"i0000-r000"}, log
+    assert "rollout 'late-i0000-r000' arrived after its approach was to begin" in log

@@ -462,12 +462,44 @@ def _learn(
     return [h["rewards"] for h in state["history"]], final_mean.get("reward"), tmp_path / "logs", unshared, dead
 
 
+#: What an arm executor logs when a goal timed from a reset came too late to be planned from its hold point.
+NOT_REPEATABLE = re.compile(r"rollout '\S+-(i\d{4}-r\d{3}|final-mean)' .*: planned from the state now")
+
+
+def late_rollouts(*logs: Path) -> set[str]:
+    """The rollouts (``i0000-r000``, ``final-mean``) that an executor of the sessions logging in the folders ``logs``
+    planned from the state of the moment: their goals came after the instant they were timed from."""
+    return {
+        m.group(1)
+        for folder in logs
+        for log in folder.glob("*.log")
+        for m in NOT_REPEATABLE.finditer(log.read_text(errors="replace"))
+    }
+
+
+def assert_same_rewards(
+    a: list[list[float]], b: list[list[float]], a_mean: float | None, b_mean: float | None, late: set[str], rtol=0.0
+) -> None:
+    """The rewards of two runs of one seed are the same (float for float with ``rtol`` 0), rollout by rollout, as far
+    as the determinism of the lockstep goes: a rollout in ``late`` (planned from the state of the moment, logged) is
+    not compared, and no later update is either (the policy that follows depends on its reward)."""
+    assert len(a) == len(b)
+    for k, (ra, rb) in enumerate(zip(a, b)):
+        keys = [f"i{k:04d}-r{j:03d}" for j in range(len(ra))]
+        kept = [j for j, key in enumerate(keys) if key not in late]
+        np.testing.assert_allclose([ra[j] for j in kept], [rb[j] for j in kept], rtol=rtol, atol=0)
+        if len(kept) < len(ra):
+            return
+    if "final-mean" not in late:
+        assert a_mean == pytest.approx(b_mean, rel=rtol, abs=0), (a_mean, b_mean)
+
+
 @pytest.mark.timeout(900)
 def test_two_robots_give_the_rewards_of_one_float_for_float(tmp_path):
     two, two_mean, logs, unshared, dead = _learn(tmp_path / "two", 2)
-    one, one_mean, _, _, _ = _learn(tmp_path / "one", 1)
+    one, one_mean, one_logs, _, _ = _learn(tmp_path / "one", 1)
     assert dead == [] and np.all(np.isfinite(np.array(two)))
-    assert two == one and two_mean == one_mean, (two, one, two_mean, one_mean)
+    assert_same_rewards(two, one, two_mean, one_mean, late_rollouts(logs, one_logs))
     for robot in ("robot0", "robot1"):  # each robot's evaluator scored some of the rollouts
         assert "-i0000-r" in (logs / f"{robot}_reward_evaluator.log").read_text(), robot
     assert unshared == [], f"robot-side topics outside the robots' namespaces: {unshared}"
@@ -488,7 +520,7 @@ def test_a_run_whose_robot1_loses_its_simulator_mid_rollout_completes_on_robot0_
         system.kill("robot1_sim_bridge")
 
     two, two_mean, logs, _, dead = _learn(tmp_path / "two", 2, kill_robot1_sim)
-    one, one_mean, _, _, _ = _learn(tmp_path / "one", 1)
+    one, one_mean, one_logs, _, _ = _learn(tmp_path / "one", 1)
     learner = (logs / "learner.log").read_text(errors="replace")
     assert dead == ["robot1_sim_bridge"]
     assert re.search(r"rollout \S+-i0000-r00\d handed over: robot1 is down", learner), learner
@@ -496,8 +528,7 @@ def test_a_run_whose_robot1_loses_its_simulator_mid_rollout_completes_on_robot0_
     # Float for float without a fault: test_two_robots_give_the_rewards_of_one_float_for_float. With robot1
     # killed, one clean-clone run (2026-12-24) gave a reward of a rollout robot0 ran in both runs 2 ulp apart
     # (-84.98371834704808 vs -84.9837183470481), cause open (issue 12): compared to 1e-12 here until it is found.
-    np.testing.assert_allclose(two, one, rtol=1e-12, atol=0)
-    assert two_mean == pytest.approx(one_mean, rel=1e-12, abs=0), (two_mean, one_mean)
+    assert_same_rewards(two, one, two_mean, one_mean, late_rollouts(logs, one_logs), rtol=1e-12)
 
 
 # ================================================== 3. symlearn up --robots 2

@@ -375,8 +375,20 @@ class ArmExecutor(RtLoopNode):
                 self.executor_core.rebase(self.clock.move_origin(motion_start))
                 self.state = (self.clock.seconds(self.state_ns), *self.state[1:])
             t_now, q_now, _ = self.state
+            state_ns = self.state_ns
         if from_hold:
             t_now, q_now = 0.0, hold
+        elif motion_start > 0:  # timed from a reset, but that instant has passed or the arm was not holding
+            why = (
+                f"arrived after its approach was to begin ({motion_start * 1e-9:.3f} s; the arm's state is of "
+                f"{state_ns * 1e-9:.3f} s)"
+                if hold is not None
+                else "came while the arm was not holding still"
+            )
+            self.get_logger().warning(
+                f"rollout {r.rollout_id!r} {why}: planned from the state now, so a run with this seed may not repeat "
+                "step for step"
+            )
         # Plan (IK of every point) outside the lock: the control loop keeps answering meanwhile.
         plan = self.executor_core.plan(
             points_to_array(r.positions), r.dt, self.clock.from_msg(r.start_time), t_now, q_now, rotation
