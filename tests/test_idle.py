@@ -15,7 +15,7 @@ from action_msgs.msg import GoalStatus, GoalStatusArray
 from nodesys import node_system
 from reliability_helpers import wait_for
 
-from symlearn_ros.nodes.idle import IdlePacer, any_goal_active
+from symlearn_ros.nodes.idle import RESET_REAL_TIME, IdlePacer, any_goal_active
 
 
 class FakeClock:
@@ -123,6 +123,43 @@ def test_pace_waits_one_period_when_idle_and_not_at_all_when_active():
     assert not pacer.idle
 
 
+class RecordedWake(threading.Event):
+    """The pacer's wake-up event, recording each wait's timeout [s] (and not waiting)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.waits: list[float] = []
+
+    def wait(self, timeout: float | None = None) -> bool:
+        self.waits.append(timeout)
+        return self.is_set()
+
+
+def test_after_a_reset_the_lockstep_runs_at_real_time_until_an_arm_goal_for_at_most_its_first_second():
+    """A rollout is timed from the reset in sim time, its goals come in wall time: until the first of them, the
+    pacer holds the sim to real time (a lower bound on the wall time only: load adds to it), for at most
+    RESET_REAL_TIME s of sim time, and a goal ends it."""
+    pacer = IdlePacer(10.0, 2.0, 30.0, lambda _line: None)
+    pacer.reset()
+    t0 = time.monotonic()
+    for k in range(101):  # 0.2 s of sim time at 500 Hz
+        pacer.pace(5.0 + 0.002 * k)
+    assert time.monotonic() - t0 >= 0.19 and not pacer.idle
+
+    pacer.reset()
+    pacer._wake = wake = RecordedWake()
+    pacer.pace(9.0)  # the reset's first paced step: the origin
+    pacer.pace(9.5)
+    assert len(wake.waits) == 1 and 0.0 < wake.waits[0] <= 0.5
+    pacer.pace(9.0 + RESET_REAL_TIME + 0.002)  # past the reset's first second of sim time: no wait
+    assert len(wake.waits) == 1
+    pacer.reset()
+    pacer.pace(20.0)
+    pacer.set_active("left rollout", True, arm_goal=True)  # a goal: full speed from here on
+    pacer.pace(20.5)
+    assert len(wake.waits) == 1 and not pacer.idle
+
+
 def test_activity_wakes_a_pause_in_progress():
     clock = FakeClock()
     pacer = IdlePacer(0.01, 0.5, 30.0, lambda _line: None, clock)  # idle, a pause of 100 s unless woken
@@ -204,7 +241,7 @@ def test_idle_the_sim_time_is_bounded_a_goal_wakes_it_and_a_reset_holds_full_spe
         reset = client.call(ResetSim, "/sim_bridge/reset", ResetSim.Request(), 60)
         assert reset.success, reset.message
         wait_for(
-            lambda: "active: full speed (reset, until an arm goal)" in _log(system), 60, "the reset to wake the sim"
+            lambda: "active: full speed (reset, until an arm goal;" in _log(system), 60, "the reset to wake the sim"
         )
         t0 = client.sim_time()
         wait_for(lambda: client.sim_time() > t0 + 3.0, 120, "3 s of sim time after the reset")

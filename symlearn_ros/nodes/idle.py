@@ -30,6 +30,10 @@ from symlearn_ros.robot.model import ARMS
 
 #: Longest wall time [s] a reset keeps the simulation at full speed while no arm goal follows it.
 RESET_HOLD = 30.0
+#: Sim seconds after a reset that the lockstep runs at real time (at most) while no arm goal has come: a rollout
+#: is timed from the reset in sim time (the learner's approach begins 0.25 s after it), but its goals travel in
+#: wall time; at full speed (5x real time, composed) they had a fifth of that to arrive before they were late.
+RESET_REAL_TIME = 1.0
 #: Wall seconds between two looks for arm action servers gone with a goal active (:func:`watch_arm_goals`).
 GONE_CHECK = 2.0
 #: Goal states in which a goal counts as active (action_msgs/GoalStatus).
@@ -66,9 +70,11 @@ class IdlePacer:
     reset (:meth:`reset`) it also stays active until an arm goal started (the goal then keeps it active,
     and ``after`` follows its end: the orchestration times a rollout from the reset's stamp, and though the
     pace changes no physics, the world keeps one pace from the reset to the goal), or ``reset_hold`` wall
-    seconds passed (a reset by hand that no goal follows). Idle, :meth:`pace` waits until ``1 / rate`` wall
-    seconds after its previous return, on an event that any activity sets: the loop wakes at once. Each
-    switch is logged. Thread-safe: the signals come from the node's executor, :meth:`pace` from the loop.
+    seconds passed (a reset by hand that no goal follows); the first :data:`RESET_REAL_TIME` sim seconds of
+    that wait run at real time, so that the goals of a rollout timed from the reset arrive before its start.
+    Idle, :meth:`pace` waits until ``1 / rate`` wall seconds after its previous return, on an event that any
+    activity sets: the loop wakes at once. Each switch is logged. Thread-safe: the signals come from the
+    node's executor, :meth:`pace` from the loop.
 
     Parameters
     ----------
@@ -100,6 +106,7 @@ class IdlePacer:
         self._sim = 0.0  # the latest sim time [s] (from pace)
         self._last_sim = 0.0  # the sim time when the last activity ended
         self._reset_at: float | None = None  # a reset still waiting for an arm goal
+        self._reset_origin: tuple[float, float] | None = None  # (wall, sim) [s] of its first paced step
         self._tick = self._last  # when the previous pause ended
         self._touched = "start-up"  # the last momentary activity
         self.idle = False
@@ -128,9 +135,10 @@ class IdlePacer:
         self._wake.set()
 
     def reset(self) -> None:
-        """A reset: full speed until an arm goal started, at most ``reset_hold`` from now."""
+        """A reset: active until an arm goal started, at most ``reset_hold`` from now (its first
+        :data:`RESET_REAL_TIME` s of sim time at real time, then full speed)."""
         with self._lock:
-            self._reset_at = self._clock()
+            self._reset_at, self._reset_origin = self._clock(), None
         self.touch("reset")
 
     def _why_active(self, now: float) -> str | None:
@@ -140,7 +148,7 @@ class IdlePacer:
             return ", ".join(sorted(on))
         if self._reset_at is not None:
             if now - self._reset_at < self.reset_hold:
-                return "reset, until an arm goal"
+                return f"reset, until an arm goal; its first {RESET_REAL_TIME:g} s of sim time at real time"
             self._reset_at = None
         if now - self._last < self.after or self._sim - self._last_sim < self.after:
             return self._touched
@@ -169,14 +177,31 @@ class IdlePacer:
 
     def pace(self, sim_time: float) -> None:
         """After publishing the state of ``sim_time`` [s]: if idle, wait until ``1 / rate`` after the previous
-        pause ended (activity wakes it)."""
+        pause ended; in the first :data:`RESET_REAL_TIME` s of a reset's wait for an arm goal, until real time
+        caught up with ``sim_time`` (activity wakes either)."""
         if not self.check(sim_time):
+            self._real_time(sim_time)
             return
         delay = self._tick + 1.0 / self.rate - self._clock()
         if delay > 0.0 and self._wake.wait(delay):
             self._wake.clear()
             self.check(sim_time)
         self._tick = self._clock()
+
+    def _real_time(self, sim_time: float) -> None:
+        """While a reset waits for an arm goal, and for its first :data:`RESET_REAL_TIME` s of sim time: wait until
+        as much wall time as sim time passed since its first paced step."""
+        with self._lock:
+            if self._reset_at is None:
+                return
+            if self._reset_origin is None:
+                self._reset_origin = (self._clock(), sim_time)
+            wall0, sim0 = self._reset_origin
+        if sim_time - sim0 > RESET_REAL_TIME:
+            return
+        delay = wall0 + (sim_time - sim0) - self._clock()
+        if delay > 0.0 and self._wake.wait(delay):
+            self._wake.clear()
 
 
 def watch_arm_goals(node: Node, pacer: IdlePacer, **kwargs: Any) -> list[Subscription]:
