@@ -207,3 +207,40 @@ def test_a_goal_that_comes_after_the_instant_it_was_timed_from_is_logged_as_not_
         log = (system.log_dir / f"{COMPOSED_LABEL}.log").read_text()
     assert late_rollouts(system.log_dir) == {"i0000-r000"}, log
     assert "rollout 'late-i0000-r000' arrived after its approach was to begin" in log
+
+
+@pytest.mark.timeout(300)
+def test_the_composed_lockstep_waits_at_a_goals_motion_start_until_the_goal_is_planned(tmp_path):
+    """In-process the sim bridge's loop holds at the first state past a rollout goal's motion start until that goal
+    is planned (:class:`~symlearn_ros.nodes.arm_executor.PlanGate`). The goal is sent while the lockstep is idle
+    (10 steps/s: its start 0.3 s of sim time ahead is 15 s of wall time away), so it is accepted before its start;
+    its arrival turns the lockstep to full speed, which reaches the start within tens of ms, long before the IK of
+    its 1000 points is done (0.2-0.6 s of wall time). Planned from the hold point all the same: no warning."""
+    from symlearn_msgs.action import ExecuteRollout
+    from symlearn_msgs.srv import ResetSim
+    from symlearn_ros.nodes.rollout_backend import goal_message
+    from symlearn_ros.rollout_orchestration import ArmGoal
+
+    def send(goal: ArmGoal):
+        message = goal_message(goal)
+        return client.send_goal(ExecuteRollout, "/left/arm_executor/execute_rollout", message, 120)[1].result
+
+    orientation = np.array([0.0, 1.0, 0.0, 0.0])
+    with node_system(tmp_path, [COMPOSED_LABEL], wait_services=("/sim_bridge/reset",), composed=True) as (
+        system,
+        client,
+    ):
+        log_path = system.log_dir / f"{COMPOSED_LABEL}.log"
+        assert client.call(ResetSim, "/sim_bridge/reset", ResetSim.Request(task="path_plane")).success
+        points = np.array([[0.65, 0.25, 0.25], [0.66, 0.25, 0.25]])
+        warm_up = send(ArmGoal("warm-up", "left", client.sim_time() + 3.0, 0.1, points, orientation, False))
+        assert warm_up.success, warm_up.message
+        idle_lines = log_path.read_text().count("idle: pacing the lockstep")
+        wait_for(lambda: log_path.read_text().count("idle: pacing the lockstep") > idle_lines, 60, "an idle lockstep")
+        now = client.sim_time()
+        points = np.linspace([0.66, 0.25, 0.25], [0.65, 0.25, 0.25], 1000)
+        goal = ArmGoal("gated-i0000-r000", "left", now + 2.0, 0.001, points, orientation, False)
+        result = send(dataclasses.replace(goal, motion_start=now + 0.3))
+        log = log_path.read_text()
+    assert result.success, (result.message, log)
+    assert late_rollouts(system.log_dir) == set(), log

@@ -48,12 +48,12 @@ def test_idle_only_after_idle_after_seconds_without_activity(pacer):
 def test_an_active_source_keeps_full_speed_until_idle_after_past_its_end(pacer):
     pacer.clock.now += 5.0
     assert pacer.check(pacer.clock.now)
-    pacer.set_active("left rollout", True, arm_goal=True)
+    pacer.set_active("left rollout", True, arm_goal="left")
     assert not pacer.check(pacer.clock.now) and pacer.is_active("left rollout")
     assert pacer.lines[-1] == "active: full speed (left rollout)"
     pacer.clock.now += 60.0  # a long goal: active all along
     assert not pacer.check(pacer.clock.now)
-    pacer.set_active("left rollout", False, arm_goal=True)
+    pacer.set_active("left rollout", False, arm_goal="left")
     pacer.clock.now += 1.9
     assert not pacer.check(pacer.clock.now)
     pacer.clock.now += 0.2
@@ -65,8 +65,8 @@ def test_idle_after_counts_in_sim_time_too(pacer):
     """On a loaded machine the sim can lag: the scoring frame a second of sim time after a rollout comes first."""
     pacer.clock.now += 5.0
     assert pacer.check(pacer.clock.now)
-    pacer.set_active("left rollout", True, arm_goal=True)
-    pacer.set_active("left rollout", False, arm_goal=True)
+    pacer.set_active("left rollout", True, arm_goal="left")
+    pacer.set_active("left rollout", False, arm_goal="left")
     sim_end = pacer.clock.now
     pacer.clock.now += 10.0  # 10 s of wall time ...
     assert not pacer.check(sim_end + 1.9)  # ... but 1.9 s of sim time
@@ -91,10 +91,10 @@ def test_a_reset_keeps_full_speed_until_an_arm_goal_started_and_ended(pacer):
     pacer.set_active("demonstration", False)  # not an arm goal: the reset still holds
     pacer.clock.now += 5.0
     assert not pacer.check(pacer.clock.now)
-    pacer.set_active("right joint trajectory", True, arm_goal=True)
+    pacer.set_active("right joint trajectory", True, arm_goal="right")
     pacer.clock.now += 5.0
     assert not pacer.check(pacer.clock.now)
-    pacer.set_active("right joint trajectory", False, arm_goal=True)
+    pacer.set_active("right joint trajectory", False, arm_goal="right")
     pacer.clock.now += 2.1
     assert pacer.check(pacer.clock.now)
     assert pacer.switches == 1
@@ -135,10 +135,10 @@ class RecordedWake(threading.Event):
         return self.is_set()
 
 
-def test_after_a_reset_the_lockstep_runs_at_real_time_until_an_arm_goal_for_at_most_its_first_second():
-    """A rollout is timed from the reset in sim time, its goals come in wall time: until the first of them, the
+def test_after_a_reset_the_lockstep_runs_at_real_time_until_both_arms_have_a_goal_for_at_most_its_first_second():
+    """A rollout is timed from the reset in sim time, its goals come in wall time: until both arms have one, the
     pacer holds the sim to real time (a lower bound on the wall time only: load adds to it), for at most
-    RESET_REAL_TIME s of sim time, and a goal ends it."""
+    RESET_REAL_TIME s of sim time; the first arm's goal does not end it, the second's does."""
     pacer = IdlePacer(10.0, 2.0, 30.0, lambda _line: None)
     pacer.reset()
     t0 = time.monotonic()
@@ -155,9 +155,13 @@ def test_after_a_reset_the_lockstep_runs_at_real_time_until_an_arm_goal_for_at_m
     assert len(wake.waits) == 1
     pacer.reset()
     pacer.pace(20.0)
-    pacer.set_active("left rollout", True, arm_goal=True)  # a goal: full speed from here on
+    pacer.set_active("left rollout", True, arm_goal="left")  # one arm's goal: still at real time
+    pacer.set_active("left joint trajectory", True, arm_goal="left")
     pacer.pace(20.5)
-    assert len(wake.waits) == 1 and not pacer.idle
+    assert len(wake.waits) == 2 and 0.0 < wake.waits[1] <= 0.5
+    pacer.set_active("right rollout", True, arm_goal="right")  # both arms' goals: full speed from here on
+    pacer.pace(20.7)
+    assert len(wake.waits) == 2 and not pacer.idle
 
 
 def test_activity_wakes_a_pause_in_progress():

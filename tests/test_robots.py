@@ -463,7 +463,7 @@ def _learn(
 
 
 #: What an arm executor logs when a goal timed from a reset came too late to be planned from its hold point.
-NOT_REPEATABLE = re.compile(r"rollout '\S+-(i\d{4}-r\d{3}|final-mean)' .*: planned from the state now")
+NOT_REPEATABLE = re.compile(r"rollout '\S+-(i\d{4}-r\d{3}|final-mean)' .*may not repeat step for step")
 
 
 def late_rollouts(*logs: Path) -> set[str]:

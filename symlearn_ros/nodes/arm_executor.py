@@ -68,6 +68,11 @@ from symlearn_ros.robot.rollout_execution import ArmRolloutExecutor, RolloutOutc
 #: In-process (composed): control steps between two looks at whether the effort topic has a subscriber (the
 #: publication follows a new one within 0.1 s at 500 Hz; the look is a graph query, too dear for every step).
 MATCH_CHECK_PERIOD = 50
+#: In-process (composed): longest wall time [s] the control step of a state past a goal's motion start waits for
+#: that goal to be planned (:class:`PlanGate`). A liveness bound, not a model value: a plan takes tens to hundreds
+#: of ms, and one slower than this (a stalled process) starts late, as without the gate, and is logged so. Under
+#: the learner's 3 s of silent clock after which a robot counts as down (``rollout_orchestration.DOWN_AFTER``).
+PLAN_WAIT = 2.0
 
 PARAMS = [
     Param(
@@ -116,6 +121,27 @@ PARAMS = [
         range=(0.0, 60.0),
     ),
 ]
+
+
+class PlanGate:
+    """A rollout goal accepted in-process and not yet planned: the sim bridge's loop, which calls
+    :meth:`ArmExecutor.control`, holds at the first state past the goal's motion start until the plan is in.
+
+    In lockstep the next state waits for both arms' answers; in the composed process the answer is a call, so
+    waiting in it holds the simulation. A goal timed from a reset is then planned from its hold point however
+    long its scheduling and IK take in wall time, and a run with a seed repeats step for step (without the gate,
+    a lockstep at 5x real time passed the motion start during planning in about 1 of 15 rollouts of the main
+    job). Separate processes keep answering while they plan (a robot's control loop must not wait).
+    """
+
+    def __init__(self, rollout_id: str, start_ns: int) -> None:
+        self.rollout_id, self.start_ns = rollout_id, start_ns
+        self.planned = threading.Event()
+        self.waiting = False  # the loop waits at it: its state is fresh, however long ago it came
+
+    def holds(self, stamp_ns: int) -> bool:
+        """Whether the state of ``stamp_ns`` [ns of sim time] must wait for the plan (it is past the start)."""
+        return stamp_ns > self.start_ns and not self.planned.is_set()
 
 
 class GoalSlot:
@@ -243,6 +269,7 @@ class ArmExecutor(RtLoopNode):
             Float64MultiArray, f"/{arm}_effort_controller/commands", CONTROL_QOS
         )
         self.in_process = in_process
+        self.gate: PlanGate | None = None  # in-process: the rollout goal accepted and not yet planned
         self.controls = 0  # calls of control()
         self.effort_matched = False  # in-process: whether the effort topic had a subscriber at the last look
         if in_process:
@@ -282,6 +309,12 @@ class ArmExecutor(RtLoopNode):
         state = self.arm_states.select(names, pos, vel)
         if state is None:
             return None
+        gate = self.gate
+        if gate is not None and gate.holds(stamp_ns):
+            gate.waiting = True  # the state source is alive, and waits (see wait_fresh_state)
+            self.state_arrived.set()
+            if not gate.planned.wait(PLAN_WAIT):
+                self._close_gate(gate)  # late: planned from the hold point, the arm held past its start (logged)
         with self.lock:
             t = self.clock.seconds(stamp_ns)
             tau = self.executor_core.command(t, *state)
@@ -309,9 +342,33 @@ class ArmExecutor(RtLoopNode):
         if self.executor_core.active:
             self.get_logger().warning(f"rejected rollout {r.rollout_id!r}: rollout still running")
             return GoalResponse.REJECT
+        motion_start = time_to_ns(r.header.stamp)
+        if self.in_process and motion_start > 0 and self.gate is None:
+            self.gate = PlanGate(r.rollout_id, motion_start)
         return GoalResponse.ACCEPT
 
+    def _close_gate(self, gate: PlanGate | None) -> None:
+        """Let the loop past ``gate`` (planned, refused or given up); no-op for None."""
+        if gate is not None:
+            gate.planned.set()
+            if self.gate is gate:
+                self.gate = None
+
+    def _own_gate(self, r) -> PlanGate | None:
+        """The gate of rollout ``r``, if it holds one."""
+        gate = self.gate
+        mine = gate is not None and gate.rollout_id == r.rollout_id and gate.start_ns == time_to_ns(r.header.stamp)
+        return gate if mine else None
+
     def _execute(self, goal_handle) -> ExecuteRollout.Result:
+        gate = self._own_gate(goal_handle.request.rollout)
+        try:
+            return self._execute_rollout(goal_handle, gate)
+        finally:
+            self._close_gate(gate)
+
+    def _execute_rollout(self, goal_handle, gate: PlanGate | None) -> ExecuteRollout.Result:
+        """:meth:`_execute`, ``gate`` (this goal's, or None) closed once the rollout is planned and started."""
         r = goal_handle.request.rollout
         result = ExecuteRollout.Result()
         result.result.rollout_id, result.result.arm, result.result.dt = r.rollout_id, self.arm, r.dt
@@ -322,7 +379,7 @@ class ArmExecutor(RtLoopNode):
         if not 2 <= len(r.positions) <= self.p["max_points"]:
             what = f"a rollout needs 2 to {self.p['max_points']} points, got {len(r.positions)}"
             return _abort(goal_handle, result, what, RolloutResult.FAILURE_PATH, self.get_logger())
-        if not self.wait_fresh_state():
+        if not self.wait_fresh_state(gate):
             what = (
                 f"no /joint_states for {self.p['state_timeout']} s" if self.state else "no /joint_states received yet"
             )
@@ -333,6 +390,7 @@ class ArmExecutor(RtLoopNode):
             return _abort(goal_handle, result, str(exc), RolloutResult.FAILURE_START_TOO_SOON, self.get_logger())
         except ValueError as exc:  # the path itself (IK, limits, workspace) or a malformed rollout
             return _abort(goal_handle, result, str(exc), RolloutResult.FAILURE_PATH, self.get_logger())
+        self._close_gate(gate)
         stopped = self._track(goal_handle, result)
         with self.lock:
             failure = self.executor_core.failure
@@ -351,11 +409,14 @@ class ArmExecutor(RtLoopNode):
         )
         return result
 
-    def wait_fresh_state(self) -> bool:
+    def wait_fresh_state(self, gate: PlanGate | None = None) -> bool:
         """Wait (up to ``state_timeout``) for a joint state at most 0.2 s old: after a simulator or robot-driver
-        restart the last one is stale (and from another clock) until the new publisher is discovered."""
+        restart the last one is stale (and from another clock) until the new publisher is discovered. A loop
+        waiting at ``gate`` (this goal's) has a fresh state."""
         deadline = time.monotonic() + self.p["state_timeout"]
         while self.state is None or time.monotonic() - self.state_wall > 0.2:
+            if gate is not None and gate.waiting and self.state is not None:
+                return True
             self.state_arrived.clear()
             if not self.state_arrived.wait(max(deadline - time.monotonic(), 0.0)):
                 return False
@@ -396,11 +457,11 @@ class ArmExecutor(RtLoopNode):
         with self.lock:
             self.finished.clear()
             self.executor_core.begin(plan)
-            late = from_hold and self.state[0] > t_now  # a step past the approach's start was held
-        if late:
+            held = self.state[0] - t_now if from_hold else 0.0  # > 0: steps past the approach's start were held
+        if held > 0.0:
             self.get_logger().warning(
-                f"rollout {r.rollout_id!r} planned after its approach was to begin ({t_now:.3f} s): "
-                "a run with this seed may not repeat step for step"
+                f"rollout {r.rollout_id!r} planned {held:.3f} s of sim time after its approach was to begin (the arm "
+                "held meanwhile): a run with this seed may not repeat step for step"
             )
         if r.release_at_end:  # carried from the start to the last point: the sim applies both at those sim times
             self.pub_gripper.publish(gripper_command(self.arm, False, self.clock.to_msg(plan.sample_times[0])))

@@ -30,7 +30,7 @@ from symlearn_ros.robot.model import ARMS
 
 #: Longest wall time [s] a reset keeps the simulation at full speed while no arm goal follows it.
 RESET_HOLD = 30.0
-#: Sim seconds after a reset that the lockstep runs at real time (at most) while no arm goal has come: a rollout
+#: Sim seconds after a reset that the lockstep runs at real time (at most) until both arms have a goal: a rollout
 #: is timed from the reset in sim time (the learner's approach begins 0.25 s after it), but its goals travel in
 #: wall time; at full speed (5x real time, composed) they had a fifth of that to arrive before they were late.
 RESET_REAL_TIME = 1.0
@@ -40,7 +40,8 @@ GONE_CHECK = 2.0
 ACTIVE_STATES = frozenset({GoalStatus.STATUS_ACCEPTED, GoalStatus.STATUS_EXECUTING, GoalStatus.STATUS_CANCELING})
 
 
-#: The arms' actions whose goals keep the simulation at full speed: ``(reason, action name)``. Relative: in the
+#: The arms' actions whose goals keep the simulation at full speed: ``(reason, action name)``, a reason beginning
+#: with its arm (:meth:`IdlePacer.set_active`'s ``arm_goal``). Relative: in the
 #: bridge's namespace, its own robot's (``/left/...`` for the only robot, ``/robot1/left/...`` for robot1,
 #: where robot1's executors serve them: their namespace, and :mod:`symlearn_ros.robot_names`' remapping).
 ARM_ACTIONS = [
@@ -70,8 +71,10 @@ class IdlePacer:
     reset (:meth:`reset`) it also stays active until an arm goal started (the goal then keeps it active,
     and ``after`` follows its end: the orchestration times a rollout from the reset's stamp, and though the
     pace changes no physics, the world keeps one pace from the reset to the goal), or ``reset_hold`` wall
-    seconds passed (a reset by hand that no goal follows); the first :data:`RESET_REAL_TIME` sim seconds of
-    that wait run at real time, so that the goals of a rollout timed from the reset arrive before its start.
+    seconds passed (a reset by hand that no goal follows). Until both arms have a goal, and for at most the
+    first :data:`RESET_REAL_TIME` sim seconds after the reset, the loop runs at real time, so that the goals of
+    a bimanual rollout timed from the reset arrive before its start: the first arm's goal does not race the
+    sim past the second's.
     Idle, :meth:`pace` waits until ``1 / rate`` wall seconds after its previous return, on an event that any
     activity sets: the loop wakes at once. Each switch is logged. Thread-safe: the signals come from the
     node's executor, :meth:`pace` from the loop.
@@ -106,20 +109,26 @@ class IdlePacer:
         self._sim = 0.0  # the latest sim time [s] (from pace)
         self._last_sim = 0.0  # the sim time when the last activity ended
         self._reset_at: float | None = None  # a reset still waiting for an arm goal
+        self._goal_arms: set[str] | None = None  # arms with a goal since a reset still paced at real time
         self._reset_origin: tuple[float, float] | None = None  # (wall, sim) [s] of its first paced step
         self._tick = self._last  # when the previous pause ended
         self._touched = "start-up"  # the last momentary activity
         self.idle = False
         self.switches = 0  # to idle and back, so far
 
-    def set_active(self, reason: str, on: bool, arm_goal: bool = False) -> None:
-        """Turn the activity ``reason`` on or off (an ``arm_goal`` turned on ends a reset's hold)."""
+    def set_active(self, reason: str, on: bool, arm_goal: str | None = None) -> None:
+        """Turn the activity ``reason`` on or off; ``arm_goal``: the arm (``left``, ``right``) whose action goal
+        it is. A goal turned on ends a reset's hold; goals of both arms end its real-time stretch."""
         with self._lock:
             if self._sources.get(reason, False) and not on:
                 self._last, self._last_sim = self._clock(), self._sim
             self._sources[reason] = on
-            if on and arm_goal:
+            if on and arm_goal is not None:
                 self._reset_at = None
+                if self._goal_arms is not None:
+                    self._goal_arms.add(arm_goal)
+                    if self._goal_arms >= set(ARMS):
+                        self._goal_arms = None
         if on:
             self._wake.set()
 
@@ -135,10 +144,10 @@ class IdlePacer:
         self._wake.set()
 
     def reset(self) -> None:
-        """A reset: active until an arm goal started, at most ``reset_hold`` from now (its first
-        :data:`RESET_REAL_TIME` s of sim time at real time, then full speed)."""
+        """A reset: active until an arm goal started, at most ``reset_hold`` from now (at real time until both arms
+        have a goal, for at most its first :data:`RESET_REAL_TIME` s of sim time, then full speed)."""
         with self._lock:
-            self._reset_at, self._reset_origin = self._clock(), None
+            self._reset_at, self._reset_origin, self._goal_arms = self._clock(), None, set()
         self.touch("reset")
 
     def _why_active(self, now: float) -> str | None:
@@ -148,7 +157,10 @@ class IdlePacer:
             return ", ".join(sorted(on))
         if self._reset_at is not None:
             if now - self._reset_at < self.reset_hold:
-                return f"reset, until an arm goal; its first {RESET_REAL_TIME:g} s of sim time at real time"
+                return (
+                    f"reset, until an arm goal; at real time until both arms have one, for at most "
+                    f"{RESET_REAL_TIME:g} s of sim time"
+                )
             self._reset_at = None
         if now - self._last < self.after or self._sim - self._last_sim < self.after:
             return self._touched
@@ -177,8 +189,8 @@ class IdlePacer:
 
     def pace(self, sim_time: float) -> None:
         """After publishing the state of ``sim_time`` [s]: if idle, wait until ``1 / rate`` after the previous
-        pause ended; in the first :data:`RESET_REAL_TIME` s of a reset's wait for an arm goal, until real time
-        caught up with ``sim_time`` (activity wakes either)."""
+        pause ended; after a reset, until both arms have a goal and for at most :data:`RESET_REAL_TIME` s of sim
+        time, until real time caught up with ``sim_time`` (activity wakes either)."""
         if not self.check(sim_time):
             self._real_time(sim_time)
             return
@@ -189,10 +201,10 @@ class IdlePacer:
         self._tick = self._clock()
 
     def _real_time(self, sim_time: float) -> None:
-        """While a reset waits for an arm goal, and for its first :data:`RESET_REAL_TIME` s of sim time: wait until
-        as much wall time as sim time passed since its first paced step."""
+        """After a reset, until both arms have a goal, and for its first :data:`RESET_REAL_TIME` s of sim time: wait
+        until as much wall time as sim time passed since its first paced step."""
         with self._lock:
-            if self._reset_at is None:
+            if self._goal_arms is None:
                 return
             if self._reset_origin is None:
                 self._reset_origin = (self._clock(), sim_time)
@@ -214,7 +226,7 @@ def watch_arm_goals(node: Node, pacer: IdlePacer, **kwargs: Any) -> list[Subscri
         node.create_subscription(
             GoalStatusArray,
             f"{name}/_action/status",
-            lambda msg, r=reason: pacer.set_active(r, any_goal_active(msg), arm_goal=True),
+            lambda msg, r=reason: pacer.set_active(r, any_goal_active(msg), arm_goal=r.split()[0]),
             qos_profile_action_status_default,
             **kwargs,
         )
