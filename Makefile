@@ -48,7 +48,7 @@ $(STAMPS)/kernels: $(STAMPS)/project sim_bridge/cloth_kernels.py symlearn_ros/re
 	@touch $@
 
 demo: setup
-	$(BIN)/symlearn main --robots 2
+	$(BIN)/symlearn main --robots 2 --composed
 
 test: setup $(STAMPS)/studies
 	$(BIN)/python -m pytest -q --durations=20 tests

@@ -164,6 +164,39 @@ def test_after_a_reset_the_lockstep_runs_at_real_time_until_both_arms_have_a_goa
     assert len(wake.waits) == 2 and not pacer.idle
 
 
+def test_after_the_last_arm_goal_ends_the_lockstep_runs_at_real_time_until_idle_or_the_next_goal():
+    """The scoring frame comes settle_time of sim time after a rollout's end, the learner asks for it in wall time:
+    from the end of the last arm goal on, the pacer holds the sim to real time (not while another goal still runs),
+    until it is idle or a goal starts."""
+    clock = FakeClock()
+    pacer = IdlePacer(10.0, 2.0, 30.0, lambda _line: None, clock)
+    pacer._wake = wake = RecordedWake()
+    pacer.set_active("left rollout", True, arm_goal="left")
+    pacer.set_active("right rollout", True, arm_goal="right")
+    pacer.pace(5.0)
+    pacer.set_active("left rollout", False, arm_goal="left")  # the right arm's goal still runs: full speed
+    pacer.pace(5.5)
+    assert wake.waits == []
+    pacer.set_active("right rollout", False, arm_goal="right")  # the last one ended
+    pacer.pace(6.0)  # the stretch's origin
+    pacer.pace(6.5)
+    assert len(wake.waits) == 1 and wake.waits[0] == pytest.approx(0.5)
+    clock.now += 0.5
+    pacer.pace(6.7)
+    assert len(wake.waits) == 2 and wake.waits[1] == pytest.approx(0.2)
+    pacer.set_active("left rollout", True, arm_goal="left")  # the next goal: full speed
+    pacer.pace(7.5)
+    assert len(wake.waits) == 2
+    pacer.set_active("left rollout", False, arm_goal="left")
+    pacer.pace(8.0)
+    clock.now += 2.1
+    pacer.pace(10.2)  # idle: the idle pace, the stretch over
+    assert pacer.idle and wake.waits[-1] == pytest.approx(0.1)
+    pacer.touch("gripper command")
+    pacer.pace(10.3)
+    assert not pacer.idle and len(wake.waits) == 3
+
+
 def test_activity_wakes_a_pause_in_progress():
     clock = FakeClock()
     pacer = IdlePacer(0.01, 0.5, 30.0, lambda _line: None, clock)  # idle, a pause of 100 s unless woken

@@ -74,7 +74,11 @@ class IdlePacer:
     seconds passed (a reset by hand that no goal follows). Until both arms have a goal, and for at most the
     first :data:`RESET_REAL_TIME` sim seconds after the reset, the loop runs at real time, so that the goals of
     a bimanual rollout timed from the reset arrive before its start: the first arm's goal does not race the
-    sim past the second's.
+    sim past the second's. Once the last arm goal ended, it runs at real time too, until idle or the next
+    activity: the reward evaluator scores the first frame ``settle_time`` (1 s) of sim time after a rollout's end,
+    and the learner asks for it in wall time, once both results came; at full speed (5x real time composed) the
+    sim ran past the evaluator's frame window (4 s of sim time) before it asked, or its camera came faster than
+    the evaluator took the images, and another frame was scored (2 of 146 rollouts of a composed main job).
     Idle, :meth:`pace` waits until ``1 / rate`` wall seconds after its previous return, on an event that any
     activity sets: the loop wakes at once. Each switch is logged. Thread-safe: the signals come from the
     node's executor, :meth:`pace` from the loop.
@@ -110,7 +114,9 @@ class IdlePacer:
         self._last_sim = 0.0  # the sim time when the last activity ended
         self._reset_at: float | None = None  # a reset still waiting for an arm goal
         self._goal_arms: set[str] | None = None  # arms with a goal since a reset still paced at real time
-        self._reset_origin: tuple[float, float] | None = None  # (wall, sim) [s] of its first paced step
+        self._goal_reasons: set[str] = set()  # the reasons that are arm goals
+        self._after_goal = False  # the last arm goal ended, and nothing since: at real time
+        self._rt_origin: tuple[float, float] | None = None  # (wall, sim) [s] of a real-time stretch's first step
         self._tick = self._last  # when the previous pause ended
         self._touched = "start-up"  # the last momentary activity
         self.idle = False
@@ -118,11 +124,20 @@ class IdlePacer:
 
     def set_active(self, reason: str, on: bool, arm_goal: str | None = None) -> None:
         """Turn the activity ``reason`` on or off; ``arm_goal``: the arm (``left``, ``right``) whose action goal
-        it is. A goal turned on ends a reset's hold; goals of both arms end its real-time stretch."""
+        it is. A goal turned on ends a reset's hold; goals of both arms end its real-time stretch; the end of the
+        last arm goal starts one."""
         with self._lock:
-            if self._sources.get(reason, False) and not on:
+            ended = self._sources.get(reason, False) and not on
+            if ended:
                 self._last, self._last_sim = self._clock(), self._sim
             self._sources[reason] = on
+            if arm_goal is not None:
+                self._goal_reasons.add(reason)
+            if on:
+                self._after_goal = False
+            elif ended and reason in self._goal_reasons:
+                if not any(self._sources.get(r, False) for r in self._goal_reasons):
+                    self._after_goal, self._rt_origin = True, None
             if on and arm_goal is not None:
                 self._reset_at = None
                 if self._goal_arms is not None:
@@ -147,7 +162,7 @@ class IdlePacer:
         """A reset: active until an arm goal started, at most ``reset_hold`` from now (at real time until both arms
         have a goal, for at most its first :data:`RESET_REAL_TIME` s of sim time, then full speed)."""
         with self._lock:
-            self._reset_at, self._reset_origin, self._goal_arms = self._clock(), None, set()
+            self._reset_at, self._rt_origin, self._goal_arms, self._after_goal = self._clock(), None, set(), False
         self.touch("reset")
 
     def _why_active(self, now: float) -> str | None:
@@ -175,6 +190,8 @@ class IdlePacer:
             quiet = now - self._last
         if why is None and not self.idle:
             self.idle, self._tick = True, now
+            with self._lock:
+                self._after_goal = False
             self._wake.clear()
             self.switches += 1
             self._log(
@@ -190,7 +207,8 @@ class IdlePacer:
     def pace(self, sim_time: float) -> None:
         """After publishing the state of ``sim_time`` [s]: if idle, wait until ``1 / rate`` after the previous
         pause ended; after a reset, until both arms have a goal and for at most :data:`RESET_REAL_TIME` s of sim
-        time, until real time caught up with ``sim_time`` (activity wakes either)."""
+        time, and after the last arm goal's end, until real time caught up with ``sim_time`` (activity wakes
+        either)."""
         if not self.check(sim_time):
             self._real_time(sim_time)
             return
@@ -201,15 +219,17 @@ class IdlePacer:
         self._tick = self._clock()
 
     def _real_time(self, sim_time: float) -> None:
-        """After a reset, until both arms have a goal, and for its first :data:`RESET_REAL_TIME` s of sim time: wait
-        until as much wall time as sim time passed since its first paced step."""
+        """In a real-time stretch (after a reset, until both arms have a goal, for its first :data:`RESET_REAL_TIME`
+        s of sim time; after the last arm goal's end, until idle or the next activity): wait until as much wall time
+        as sim time passed since its first paced step."""
         with self._lock:
-            if self._goal_arms is None:
+            resetting = self._goal_arms is not None
+            if not (resetting or self._after_goal):
                 return
-            if self._reset_origin is None:
-                self._reset_origin = (self._clock(), sim_time)
-            wall0, sim0 = self._reset_origin
-        if sim_time - sim0 > RESET_REAL_TIME:
+            if self._rt_origin is None:
+                self._rt_origin = (self._clock(), sim_time)
+            wall0, sim0 = self._rt_origin
+        if resetting and sim_time - sim0 > RESET_REAL_TIME:
             return
         delay = wall0 + (sim_time - sim0) - self._clock()
         if delay > 0.0 and self._wake.wait(delay):
