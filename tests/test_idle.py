@@ -196,6 +196,13 @@ def test_after_the_last_arm_goal_ends_the_lockstep_runs_at_real_time_until_idle_
     pacer.pace(10.3)
     assert not pacer.idle and len(wake.waits) == 3
 
+    pacer.reset()  # one arm's goal after a reset: its end ends the reset's stretch and starts its own, uncapped
+    pacer.set_active("right joint trajectory", True, arm_goal="right")
+    pacer.set_active("right joint trajectory", False, arm_goal="right")
+    pacer.pace(20.0)
+    pacer.pace(20.0 + RESET_REAL_TIME + 0.5)
+    assert len(wake.waits) == 4 and wake.waits[3] == pytest.approx(RESET_REAL_TIME + 0.5)
+
 
 def test_activity_wakes_a_pause_in_progress():
     clock = FakeClock()

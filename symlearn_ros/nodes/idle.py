@@ -136,8 +136,8 @@ class IdlePacer:
             if on:
                 self._after_goal = False
             elif ended and reason in self._goal_reasons:
-                if not any(self._sources.get(r, False) for r in self._goal_reasons):
-                    self._after_goal, self._rt_origin = True, None
+                if not any(self._sources.get(r, False) for r in self._goal_reasons):  # a reset's wait is over too
+                    self._after_goal, self._rt_origin, self._goal_arms = True, None, None
             if on and arm_goal is not None:
                 self._reset_at = None
                 if self._goal_arms is not None:
