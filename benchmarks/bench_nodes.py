@@ -21,7 +21,13 @@ Prints
 4. with ``--idle-seconds N``: the CPU of each node process of an idle session
    (every node started, nothing sent) over N wall seconds after the sim's idle
    switch, paced (``idle_rate`` default) and unpaced, against the target of
-   issue 12 (<= 5 % of one core in total); ``--idle-only`` skips 1-3.
+   issue 12 (<= 5 % of one core in total); ``--idle-only`` skips 1-3;
+5. with ``--main-job``: the main job (``symlearn main``, the paper's protocol;
+   ``--main-quick`` its short one) one after the other with 1 robot, 2 robots
+   and 2 composed robots (``make demo``), their wall times against the first
+   one's and against issue 12's target for ``make demo``, and whether every
+   rollout reward and final mean-policy reward equals the first run's, float
+   for float; ``--main-only`` skips 1-4.
 """
 
 from __future__ import annotations
@@ -29,6 +35,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import subprocess
 import sys
 import tempfile
 import time
@@ -311,6 +318,62 @@ def learning_comparison(client, data: Path, out: Path, updates: int, n_rollouts:
     print(f"  plot: {out / 'node_vs_rosfree.png'}")
 
 
+#: The main job's variants: (name, extra arguments of ``symlearn main``); the first is the baseline.
+MAIN_VARIANTS = (
+    ("1 robot", ["--robots", "1"]),
+    ("2 robots", ["--robots", "2"]),
+    ("2 robots composed (make demo)", ["--robots", "2", "--composed"]),
+)
+#: Issue 12's target for ``make demo`` with the paper's full protocol [s]: the 4.1 min of the short protocol then.
+MAIN_TARGET = 246.0
+
+
+def main_job_rewards(out: Path) -> dict[str, tuple[list[list[float]], float]]:
+    """Every iteration's rollout rewards and the final mean-policy reward of each run of a main job's folder."""
+    runs = {}
+    for state_file in sorted((out / "data" / "runs").glob("*/state.json")):
+        state = json.loads(state_file.read_text(encoding="utf-8"))
+        strategy = state["run_id"].split("-")[1]
+        runs[strategy] = ([h["rewards"] for h in state["history"]], state["final_mean"]["reward"])
+    return runs
+
+
+def main_job_comparison(quick: bool, seed: int, timeout: float) -> None:
+    """Run ``symlearn main`` for each of :data:`MAIN_VARIANTS`, one after the other; print wall times and ratios
+    against the first, and whether the rewards equal the first run's. A run that fails or exceeds ``timeout``
+    wall seconds is reported and skipped (``subprocess.run`` kills it; its nodes end with it: parent-death
+    signal)."""
+    symlearn = [sys.executable, "-m", "symlearn_ros.cli", "main", "--seed", str(seed)] + (["--quick"] if quick else [])
+    results = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, extra in MAIN_VARIANTS:
+            out = Path(tmp) / name.split(" (")[0].replace(" ", "_")
+            load = os.getloadavg()[0]
+            tic = time.monotonic()
+            try:
+                done = subprocess.run(symlearn + extra + ["--out", str(out)], capture_output=True, timeout=timeout)
+                ok, why = done.returncode == 0, f"exit {done.returncode}: {done.stderr.decode()[-300:]}"
+            except subprocess.TimeoutExpired:
+                ok, why = False, f"killed after {timeout:g} s"
+            wall = time.monotonic() - tic
+            print(f"  {name}: {wall:.0f} s (load {load:.1f} -> {os.getloadavg()[0]:.1f})" + ("" if ok else f", {why}"))
+            results.append((name, wall, main_job_rewards(out) if ok else None))
+    base_name, base_wall, base = results[0]
+    print(f"the main job ({'--quick' if quick else 'the paper protocol, 5 updates x 12 rollouts'}), seed {seed}:")
+    for name, wall, runs in results:
+        if runs is None or base is None:
+            same = "not compared (a run failed)"
+        elif name == base_name:
+            same = f"the baseline: {sum(len(r) for h, _ in runs.values() for r in h)} rollout rewards"
+        else:
+            same = f"{'the same' if runs == base else 'NOT the same'} rollout and final rewards as {base_name}"
+        print(f"  {name:32s} {wall:7.0f} s  {wall / base_wall:5.2f}x {base_name}'s  {same}")
+    if not quick:
+        composed = results[-1][1]
+        verdict = "met" if composed <= MAIN_TARGET else "MISSED"
+        print(f"  make demo's target (issue 12): <= {MAIN_TARGET:.0f} s with the full protocol: {verdict}")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rollouts-only", type=int, default=4, help="sampled rollouts for the execution figures")
@@ -330,7 +393,16 @@ def main() -> int:
     parser.add_argument("--idle-seconds", type=float, default=0.0, help="idle-session CPU measurement (0 skips it)")
     parser.add_argument("--idle-only", action="store_true", help="only the idle-session measurement")
     parser.add_argument("--domain-id", type=int, default=None, help="ROS domain of the nodes (default: a free one)")
+    parser.add_argument("--main-job", action="store_true", help="the main job with 1, 2 and 2 composed robots")
+    parser.add_argument("--main-quick", action="store_true", help="the main job's short protocol (--quick)")
+    parser.add_argument("--main-only", action="store_true", help="only the main-job comparison")
+    parser.add_argument("--main-timeout", type=float, default=3600.0, help="longest wall time of one main job [s]")
     args = parser.parse_args()
+    if args.main_job or args.main_only:
+        print(f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+        main_job_comparison(args.main_quick, args.seed, args.main_timeout)
+        if args.main_only:
+            return 0
     domain = pick_domain_id() if args.domain_id is None else args.domain_id
     use_ros_environment(domain)  # this process's client joins the nodes' domain and transport
     print(f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
