@@ -48,12 +48,12 @@ def test_idle_only_after_idle_after_seconds_without_activity(pacer):
 def test_an_active_source_keeps_full_speed_until_idle_after_past_its_end(pacer):
     pacer.clock.now += 5.0
     assert pacer.check(pacer.clock.now)
-    pacer.set_active("left rollout", True, arm_goal="left")
+    pacer.set_active("left rollout", True)
     assert not pacer.check(pacer.clock.now) and pacer.is_active("left rollout")
     assert pacer.lines[-1] == "active: full speed (left rollout)"
     pacer.clock.now += 60.0  # a long goal: active all along
     assert not pacer.check(pacer.clock.now)
-    pacer.set_active("left rollout", False, arm_goal="left")
+    pacer.set_active("left rollout", False)
     pacer.clock.now += 1.9
     assert not pacer.check(pacer.clock.now)
     pacer.clock.now += 0.2
@@ -65,8 +65,8 @@ def test_idle_after_counts_in_sim_time_too(pacer):
     """On a loaded machine the sim can lag: the scoring frame a second of sim time after a rollout comes first."""
     pacer.clock.now += 5.0
     assert pacer.check(pacer.clock.now)
-    pacer.set_active("left rollout", True, arm_goal="left")
-    pacer.set_active("left rollout", False, arm_goal="left")
+    pacer.set_active("left rollout", True)
+    pacer.set_active("left rollout", False)
     sim_end = pacer.clock.now
     pacer.clock.now += 10.0  # 10 s of wall time ...
     assert not pacer.check(sim_end + 1.9)  # ... but 1.9 s of sim time
@@ -91,10 +91,10 @@ def test_a_reset_keeps_full_speed_until_an_arm_goal_started_and_ended(pacer):
     pacer.set_active("demonstration", False)  # not an arm goal: the reset still holds
     pacer.clock.now += 5.0
     assert not pacer.check(pacer.clock.now)
-    pacer.set_active("right joint trajectory", True, arm_goal="right")
+    pacer.set_active("right joint trajectory", True)
     pacer.clock.now += 5.0
     assert not pacer.check(pacer.clock.now)
-    pacer.set_active("right joint trajectory", False, arm_goal="right")
+    pacer.set_active("right joint trajectory", False)
     pacer.clock.now += 2.1
     assert pacer.check(pacer.clock.now)
     assert pacer.switches == 1
@@ -155,11 +155,11 @@ def test_after_a_reset_the_lockstep_runs_at_real_time_until_both_arms_have_a_goa
     assert len(wake.waits) == 1
     pacer.reset()
     pacer.pace(20.0)
-    pacer.set_active("left rollout", True, arm_goal="left")  # one arm's goal: still at real time
-    pacer.set_active("left joint trajectory", True, arm_goal="left")
+    pacer.set_active("left rollout", True)  # one arm's goal: still at real time
+    pacer.set_active("left joint trajectory", True)
     pacer.pace(20.5)
     assert len(wake.waits) == 2 and 0.0 < wake.waits[1] <= 0.5
-    pacer.set_active("right rollout", True, arm_goal="right")  # both arms' goals: full speed from here on
+    pacer.set_active("right rollout", True)  # both arms' goals: full speed from here on
     pacer.pace(20.7)
     assert len(wake.waits) == 2 and not pacer.idle
 
@@ -171,23 +171,23 @@ def test_after_the_last_arm_goal_ends_the_lockstep_runs_at_real_time_until_idle_
     clock = FakeClock()
     pacer = IdlePacer(10.0, 2.0, 30.0, lambda _line: None, clock)
     pacer._wake = wake = RecordedWake()
-    pacer.set_active("left rollout", True, arm_goal="left")
-    pacer.set_active("right rollout", True, arm_goal="right")
+    pacer.set_active("left rollout", True)
+    pacer.set_active("right rollout", True)
     pacer.pace(5.0)
-    pacer.set_active("left rollout", False, arm_goal="left")  # the right arm's goal still runs: full speed
+    pacer.set_active("left rollout", False)  # the right arm's goal still runs: full speed
     pacer.pace(5.5)
     assert wake.waits == []
-    pacer.set_active("right rollout", False, arm_goal="right")  # the last one ended
+    pacer.set_active("right rollout", False)  # the last one ended
     pacer.pace(6.0)  # the stretch's origin
     pacer.pace(6.5)
     assert len(wake.waits) == 1 and wake.waits[0] == pytest.approx(0.5)
     clock.now += 0.5
     pacer.pace(6.7)
     assert len(wake.waits) == 2 and wake.waits[1] == pytest.approx(0.2)
-    pacer.set_active("left rollout", True, arm_goal="left")  # the next goal: full speed
+    pacer.set_active("left rollout", True)  # the next goal: full speed
     pacer.pace(7.5)
     assert len(wake.waits) == 2
-    pacer.set_active("left rollout", False, arm_goal="left")
+    pacer.set_active("left rollout", False)
     pacer.pace(8.0)
     clock.now += 2.1
     pacer.pace(10.2)  # idle: the idle pace, the stretch over
@@ -197,8 +197,8 @@ def test_after_the_last_arm_goal_ends_the_lockstep_runs_at_real_time_until_idle_
     assert not pacer.idle and len(wake.waits) == 3
 
     pacer.reset()  # one arm's goal after a reset: its end ends the reset's stretch and starts its own, uncapped
-    pacer.set_active("right joint trajectory", True, arm_goal="right")
-    pacer.set_active("right joint trajectory", False, arm_goal="right")
+    pacer.set_active("right joint trajectory", True)
+    pacer.set_active("right joint trajectory", False)
     pacer.pace(20.0)
     pacer.pace(20.0 + RESET_REAL_TIME + 0.5)
     assert len(wake.waits) == 4 and wake.waits[3] == pytest.approx(RESET_REAL_TIME + 0.5)

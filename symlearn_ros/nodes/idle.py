@@ -40,18 +40,19 @@ GONE_CHECK = 2.0
 ACTIVE_STATES = frozenset({GoalStatus.STATUS_ACCEPTED, GoalStatus.STATUS_EXECUTING, GoalStatus.STATUS_CANCELING})
 
 
-#: The arms' actions whose goals keep the simulation at full speed: ``(reason, action name)``, a reason beginning
-#: with its arm (:meth:`IdlePacer.set_active`'s ``arm_goal``). Relative: in the
-#: bridge's namespace, its own robot's (``/left/...`` for the only robot, ``/robot1/left/...`` for robot1,
+#: The arms' actions whose goals keep the simulation at full speed: ``reason -> (arm, action name)``. Relative: in
+#: the bridge's namespace, its own robot's (``/left/...`` for the only robot, ``/robot1/left/...`` for robot1,
 #: where robot1's executors serve them: their namespace, and :mod:`symlearn_ros.robot_names`' remapping).
-ARM_ACTIONS = [
-    action
+ARM_GOALS = {
+    reason: (arm, name)
     for arm in ARMS
-    for action in (
+    for reason, name in (
         (f"{arm} rollout", f"{arm}/arm_executor/execute_rollout"),
         (f"{arm} joint trajectory", f"{arm}_arm_controller/follow_joint_trajectory"),
     )
-]
+}
+#: :data:`ARM_GOALS` as ``(reason, action name)`` pairs.
+ARM_ACTIONS = [(reason, name) for reason, (_, name) in ARM_GOALS.items()]
 
 
 def any_goal_active(msg: GoalStatusArray) -> bool:
@@ -114,7 +115,6 @@ class IdlePacer:
         self._last_sim = 0.0  # the sim time when the last activity ended
         self._reset_at: float | None = None  # a reset still waiting for an arm goal
         self._goal_arms: set[str] | None = None  # arms with a goal since a reset still paced at real time
-        self._goal_reasons: set[str] = set()  # the reasons that are arm goals
         self._after_goal = False  # the last arm goal ended, and nothing since: at real time
         self._rt_origin: tuple[float, float] | None = None  # (wall, sim) [s] of a real-time stretch's first step
         self._tick = self._last  # when the previous pause ended
@@ -122,21 +122,19 @@ class IdlePacer:
         self.idle = False
         self.switches = 0  # to idle and back, so far
 
-    def set_active(self, reason: str, on: bool, arm_goal: str | None = None) -> None:
-        """Turn the activity ``reason`` on or off; ``arm_goal``: the arm (``left``, ``right``) whose action goal
-        it is. A goal turned on ends a reset's hold; goals of both arms end its real-time stretch; the end of the
-        last arm goal starts one."""
+    def set_active(self, reason: str, on: bool) -> None:
+        """Turn the activity ``reason`` on or off. An arm goal (a reason of :data:`ARM_GOALS`) turned on ends a
+        reset's hold, and goals of both arms end its real-time stretch; the end of the last arm goal starts one."""
+        arm_goal = ARM_GOALS[reason][0] if reason in ARM_GOALS else None
         with self._lock:
             ended = self._sources.get(reason, False) and not on
             if ended:
                 self._last, self._last_sim = self._clock(), self._sim
             self._sources[reason] = on
-            if arm_goal is not None:
-                self._goal_reasons.add(reason)
             if on:
                 self._after_goal = False
-            elif ended and reason in self._goal_reasons:
-                if not any(self._sources.get(r, False) for r in self._goal_reasons):  # a reset's wait is over too
+            elif ended and arm_goal is not None:
+                if not any(self._sources.get(r, False) for r in ARM_GOALS):  # a reset's wait is over too
                     self._after_goal, self._rt_origin, self._goal_arms = True, None, None
             if on and arm_goal is not None:
                 self._reset_at = None
@@ -246,7 +244,7 @@ def watch_arm_goals(node: Node, pacer: IdlePacer, **kwargs: Any) -> list[Subscri
         node.create_subscription(
             GoalStatusArray,
             f"{name}/_action/status",
-            lambda msg, r=reason: pacer.set_active(r, any_goal_active(msg), arm_goal=r.split()[0]),
+            lambda msg, r=reason: pacer.set_active(r, any_goal_active(msg)),
             qos_profile_action_status_default,
             **kwargs,
         )
